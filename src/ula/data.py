@@ -1,0 +1,212 @@
+"""Datasets of (state, action) pairs: rollouts of policies, stored as HDF5.
+
+On-disk format (HDF5, one file per dataset)::
+
+    /observations       (N, n_obs) float64   s_t, layout in attrs["state_layout"]
+    /actions            (N, 7)     float64   joint velocities sent to the arm, rad/s
+    /next_observations  (N, n_obs) float64   s_{t+1}
+    /episode            (N,)       int32     episode index of each pair
+    attrs: format="ula-dataset", format_version, env_id, state_layout (JSON), source (JSON: policy kind,
+           files, seed), ula_version, created (ISO time)
+
+Any HDF5 reader opens it (``h5py.File(path)["observations"][:]``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import h5py
+import numpy as np
+
+import ula
+from ula import envs
+from ula.errors import ArtifactError, ConfigError
+
+FORMAT = "ula-dataset"
+FORMAT_VERSION = 1
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """How a dataset is collected from a policy."""
+
+    n_pairs: int = 14_000
+    """State-action pairs to collect (the paper's |D| for Ours is ~14k)."""
+    n_snapshots: int = 5
+    """Roll out the last this-many pre-training snapshots (equal shares): one frozen policy collapses to one
+    behaviour, the policy during training does not."""
+    deterministic: bool = False
+    """Take SAC's mean action instead of sampling."""
+    seed: int = 0
+    """Seed of placements, initial states and action sampling."""
+
+    def __post_init__(self) -> None:
+        if self.n_pairs < 1:
+            raise ConfigError(f"rollout.n_pairs must be >= 1, got {self.n_pairs}")
+        if self.n_snapshots < 1:
+            raise ConfigError(f"rollout.n_snapshots must be >= 1, got {self.n_snapshots}")
+
+
+@dataclass
+class Dataset:
+    """An in-memory dataset; see the module docstring for the meaning of each field."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    next_observations: np.ndarray
+    episode: np.ndarray
+    env_id: str
+    layout: envs.StateLayout
+    source: dict[str, Any]
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def save(self, path: Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        with h5py.File(tmp, "w") as f:
+            for name in ("observations", "actions", "next_observations"):
+                f.create_dataset(name, data=getattr(self, name), compression="gzip")
+            f.create_dataset("episode", data=self.episode.astype(np.int32))
+            f.attrs.update(
+                format=FORMAT,
+                format_version=FORMAT_VERSION,
+                env_id=self.env_id,
+                state_layout=json.dumps(self.layout.to_dict()),
+                source=json.dumps(self.source),
+                ula_version=ula.__version__,
+                created=time.strftime("%Y-%m-%dT%H:%M:%S"),
+            )
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: Path) -> "Dataset":
+        path = Path(path)
+        if not path.exists():
+            raise ArtifactError(f"dataset file {path} does not exist; run `ula rollout` first")
+        try:
+            with h5py.File(path, "r") as f:
+                if f.attrs.get("format") != FORMAT:
+                    raise ArtifactError(f"{path} is not a ula dataset (format attribute missing)")
+                return cls(
+                    observations=f["observations"][:],
+                    actions=f["actions"][:],
+                    next_observations=f["next_observations"][:],
+                    episode=f["episode"][:],
+                    env_id=str(f.attrs["env_id"]),
+                    layout=envs.StateLayout.from_dict(json.loads(f.attrs["state_layout"])),
+                    source=json.loads(f.attrs["source"]),
+                )
+        except (OSError, KeyError, ValueError) as exc:
+            raise ArtifactError(f"dataset file {path} is corrupt or unreadable ({exc})") from exc
+
+
+def sac_policy(path: Path, deterministic: bool, env_id: str | None = None) -> Policy:
+    """Load a pre-training policy snapshot as an ``obs -> action`` function."""
+    import torch
+    from stable_baselines3.sac.policies import SACPolicy
+
+    path = Path(path)
+    if not path.exists():
+        raise ArtifactError(f"policy file {path} does not exist; run `ula pretrain` first")
+    try:
+        policy = SACPolicy.load(str(path), device="cpu")
+    except Exception as exc:  # torch raises many types for a bad file
+        raise ArtifactError(f"policy file {path} is corrupt ({type(exc).__name__})") from exc
+    torch.set_num_threads(1)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        action, _ = policy.predict(obs, deterministic=deterministic)
+        return action
+
+    return act
+
+
+def random_policy(env: Any, rng: np.random.Generator) -> Policy:
+    """Uniformly random joint velocities over the action space (the ablation's policy)."""
+    low, high = env.action_space.low, env.action_space.high
+    return lambda obs: rng.uniform(low, high)
+
+
+def collect(env_name: str, policies: list[Policy], n_pairs: int, seed: int, source: dict[str, Any]) -> Dataset:
+    """Roll policies out (equal shares, whole episodes) until ``n_pairs`` pairs are collected.
+
+    Args:
+        env_name: task name.
+        policies: one or more ``obs -> action`` functions, used in turn, one share each.
+        n_pairs: number of pairs.
+        seed: seed of the first episode; episode i uses seed + i.
+        source: provenance stored in the file.
+    """
+    env = envs.make(env_name)
+    obs_l, act_l, next_l, ep_l = [], [], [], []
+    share = int(np.ceil(n_pairs / len(policies)))
+    episode = 0
+    for policy in policies:
+        count = 0
+        while count < share and sum(map(len, act_l)) < n_pairs:
+            obs, _ = env.reset(seed=seed + episode)
+            done = False
+            while not done:
+                action = policy(obs)
+                sent = env.unwrapped.apply_command(action)  # record exactly what the arm receives
+                nxt, _, terminated, truncated, _ = env.step(sent)
+                obs_l.append(obs), act_l.append(sent), next_l.append(nxt), ep_l.append(episode)
+                obs, done = nxt, terminated or truncated
+                count += 1
+            episode += 1
+    env.close()
+    n = min(n_pairs, len(act_l))
+    return Dataset(
+        observations=np.array(obs_l[:n]),
+        actions=np.array(act_l[:n]),
+        next_observations=np.array(next_l[:n]),
+        episode=np.array(ep_l[:n]),
+        env_id=env.spec.id,
+        layout=env.unwrapped.layout,
+        source=source,
+    )
+
+
+def coverage(dataset: Dataset, edges: np.ndarray, motion_eps: float = 1e-3) -> dict[str, Any]:
+    """Histogram of the error part of s_O over the dataset, and counts of increasing / decreasing motion.
+
+    Args:
+        dataset: the dataset.
+        edges: bin edges over the object's range (e.g. 5 cm over the drawer travel).
+        motion_eps: change per step that counts as motion (units of the state).
+    """
+    col = dataset.layout.error_slice[0]
+    values = dataset.observations[:, col]
+    counts, _ = np.histogram(np.clip(values, edges[0], edges[-1]), bins=edges)
+    delta = dataset.next_observations[:, col] - values
+    return {
+        "variable": dataset.layout.names[col],
+        "bin_edges": [float(e) for e in edges],
+        "counts": [int(c) for c in counts],
+        "empty_bins": int(np.sum(counts == 0)),
+        "increasing_steps": int(np.sum(delta > motion_eps)),
+        "decreasing_steps": int(np.sum(delta < -motion_eps)),
+        "pairs": len(dataset),
+    }
+
+
+def format_coverage(cov: dict[str, Any]) -> str:
+    """A text histogram of :func:`coverage`."""
+    lines = [f"coverage of {cov['variable']} over {cov['pairs']} pairs:"]
+    peak = max(max(cov["counts"]), 1)
+    edges = cov["bin_edges"]
+    for lo, hi, c in zip(edges[:-1], edges[1:], cov["counts"]):
+        lines.append(f"  [{lo:6.3f}, {hi:6.3f})  {c:6d}  {'#' * int(40 * c / peak)}")
+    lines.append(f"  increasing steps: {cov['increasing_steps']}, decreasing steps: {cov['decreasing_steps']}")
+    return "\n".join(lines)

@@ -1,0 +1,227 @@
+"""Shared machinery of every Panda task: physics stepping, the command guard, observations, placements.
+
+A task environment is a reward-free MDP: the observation is s = (s_R, s_O) with s_R the 7 joint positions and
+s_O the task's object state; the action is a 7-D joint-velocity command in rad/s, held for one control period.
+The reward returned by :meth:`step` is always 0; pre-training adds the intrinsic reward (``ula.reward``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from ula.envs import robot
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Names the entries of an observation, so that artifacts can check they were made for the same state.
+
+    Attributes:
+        names: one name per observation entry, in order.
+        object_slice: (start, stop) of s_O inside the observation.
+        entropy_slice: (start, stop) of the object entries the entropy term is computed on.
+        error_slice: (start, stop) of the object entries the state error is measured on.
+    """
+
+    names: tuple[str, ...]
+    object_slice: tuple[int, int]
+    entropy_slice: tuple[int, int]
+    error_slice: tuple[int, int]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "names": list(self.names),
+            "object_slice": list(self.object_slice),
+            "entropy_slice": list(self.entropy_slice),
+            "error_slice": list(self.error_slice),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "StateLayout":
+        return cls(
+            names=tuple(d["names"]),
+            object_slice=tuple(d["object_slice"]),
+            entropy_slice=tuple(d["entropy_slice"]),
+            error_slice=tuple(d["error_slice"]),
+        )
+
+
+class PandaTaskEnv(gym.Env):
+    """Base class of the Panda tasks. Subclasses describe the scene and the objects.
+
+    Subclasses set :attr:`scene_xml`, :attr:`object_names`, :attr:`entropy_names`, :attr:`error_names`,
+    :attr:`contact_sites` and implement :meth:`sample_placement`, :meth:`apply_placement`,
+    :meth:`reset_objects` and :meth:`object_state`.
+
+    Args:
+        control_hz: decision rate; physics runs ``1 / (control_hz * timestep)`` steps in between.
+        max_joint_speed: bound of the action space per joint, rad/s (clipped to the Panda's limits).
+        home_noise: half-width of the uniform noise added to the home pose at reset, rad.
+        gripper: initial gripper command, "open" or "closed".
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    scene_xml: Path
+    object_names: tuple[str, ...] = ()
+    entropy_names: tuple[str, ...] = ()
+    error_names: tuple[str, ...] = ()
+    contact_sites: tuple[str, ...] = ()
+    latent_dim: int = 1
+
+    def __init__(
+        self,
+        control_hz: float = 10.0,
+        max_joint_speed: float = 1.0,
+        home_noise: float = 0.05,
+        gripper: str = "closed",
+        render_mode: str | None = None,
+    ) -> None:
+        self.model = mujoco.MjModel.from_xml_path(str(self.scene_xml))
+        self.data = mujoco.MjData(self.model)
+        self.control_dt = 1.0 / control_hz
+        self.n_substeps = max(1, int(round(self.control_dt / self.model.opt.timestep)))
+        self.qd_limit = np.minimum(np.full(robot.N_JOINTS, max_joint_speed), robot.QD_MAX)
+        self.home_noise = home_noise
+        self.gripper_open = gripper == "open"
+        self.render_mode = render_mode
+        self._renderer: mujoco.Renderer | None = None
+        self._arm_qpos = np.array([self.model.joint(n).qposadr[0] for n in robot.JOINT_NAMES])
+        self._arm_act = np.array([self.model.actuator(n).actadr[0] for n in robot.JOINT_NAMES])
+        self.arm_ctrl = np.array([self.model.actuator(n).id for n in robot.JOINT_NAMES])
+        self._gripper_ctrl = self.model.actuator("gripper").id
+        self._ee = self.model.site("ee").id
+        self._contact_sites = [self.model.site(n).id for n in self.contact_sites]
+        self.placement = self.sample_placement(np.random.default_rng(0))
+        self.apply_placement(self.placement)
+
+        n_obj = len(self.object_names)
+        names = tuple(f"q{i}" for i in range(1, 8)) + self.object_names
+        self.layout = StateLayout(
+            names=names,
+            object_slice=(7, 7 + n_obj),
+            entropy_slice=self._slice_of(self.entropy_names),
+            error_slice=self._slice_of(self.error_names),
+        )
+        # Object entries are positions (m) or angles (rad) of things on a table: +-10 bounds them all.
+        low = np.concatenate([robot.Q_MIN, np.full(n_obj, -10.0)])
+        high = np.concatenate([robot.Q_MAX, np.full(n_obj, 10.0)])
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float64)
+        self.action_space = gym.spaces.Box(-self.qd_limit, self.qd_limit, dtype=np.float64)
+
+    # ----- what subclasses describe -----
+    def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
+        """Draw the static placement of the objects (one sample of p(M))."""
+        raise NotImplementedError
+
+    def apply_placement(self, placement: dict[str, float]) -> None:
+        """Move the static bodies to ``placement`` in :attr:`model`."""
+        raise NotImplementedError
+
+    def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        """Set the objects' joint positions for a new episode."""
+        raise NotImplementedError
+
+    def object_state(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """s_O, in the order of :attr:`object_names`, of ``data`` (default: the env's own)."""
+        raise NotImplementedError
+
+    def goals(self) -> list[np.ndarray]:
+        """Goal object states (over :attr:`error_names`) used for evaluation."""
+        raise NotImplementedError
+
+    # ----- gymnasium API -----
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        self.placement = options.get("placement") or self.sample_placement(self.np_random)
+        self.apply_placement(self.placement)
+        mujoco.mj_resetData(self.model, self.data)
+        q = np.asarray(options.get("q", robot.HOME_Q), dtype=np.float64)
+        if "q" not in options:
+            q = q + self.np_random.uniform(-self.home_noise, self.home_noise, robot.N_JOINTS)
+        q = np.clip(q, robot.Q_MIN, robot.Q_MAX)
+        self.data.qpos[self._arm_qpos] = q
+        self.data.act[self._arm_act] = q
+        self.gripper_open = bool(options.get("gripper_open", self.gripper_open))
+        self.reset_objects(self.np_random, options)
+        self.data.ctrl[:] = 0.0
+        self.data.ctrl[self._gripper_ctrl] = robot.GRIPPER_OPEN if self.gripper_open else robot.GRIPPER_CLOSED
+        fingers = robot.GRIPPER_OPEN if self.gripper_open else robot.GRIPPER_CLOSED
+        for name in ("finger_joint1", "finger_joint2"):
+            self.data.qpos[self.model.joint(name).qposadr[0]] = fingers
+        mujoco.mj_forward(self.model, self.data)
+        return self.observation(), self.info()
+
+    def step(self, action: np.ndarray):
+        self.apply_command(action)
+        for _ in range(self.n_substeps):
+            mujoco.mj_step(self.model, self.data)
+        obs = self.observation()
+        return obs, 0.0, False, False, self.info()
+
+    # ----- helpers -----
+    def guard(self, action: np.ndarray) -> np.ndarray:
+        """The joint-velocity command (rad/s) that would be sent for ``action`` in the current state."""
+        return robot.guard_velocity(action, self.joint_positions(), self.control_dt, self.qd_limit)
+
+    def apply_command(self, action: np.ndarray) -> np.ndarray:
+        """Guard a joint-velocity command and write it to the actuators; returns what was sent (rad/s)."""
+        qd = self.guard(action)
+        self.data.ctrl[self.arm_ctrl] = qd
+        self.data.ctrl[self._gripper_ctrl] = robot.GRIPPER_OPEN if self.gripper_open else robot.GRIPPER_CLOSED
+        return qd
+
+    def set_gripper(self, open_: bool) -> None:
+        """Command the gripper open (True) or closed (False) from the next step on."""
+        self.gripper_open = bool(open_)
+
+    def joint_positions(self) -> np.ndarray:
+        return self.data.qpos[self._arm_qpos].copy()
+
+    def ee_position(self) -> np.ndarray:
+        return self.data.site_xpos[self._ee].copy()
+
+    def ee_to_object(self, data: mujoco.MjData | None = None) -> float:
+        """Distance from the end-effector to the nearest object contact site of ``data``, m."""
+        data = self.data if data is None else data
+        if not self._contact_sites:
+            return 0.0
+        ee = data.site_xpos[self._ee]
+        return float(min(np.linalg.norm(data.site_xpos[s] - ee) for s in self._contact_sites))
+
+    def observation(self) -> np.ndarray:
+        return np.concatenate([self.joint_positions(), self.object_state()])
+
+    def info(self) -> dict[str, Any]:
+        return {"ee_to_object": self.ee_to_object(), "warnings": int(self.data.warning.number.sum())}
+
+    def physics_state(self) -> np.ndarray:
+        """Full physics state (for look-ahead with ``mujoco.rollout``)."""
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, state, spec)
+        return state
+
+    def render(self):
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, 360, 480)
+        self._renderer.update_scene(self.data, camera="overview")
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def _slice_of(self, names: tuple[str, ...]) -> tuple[int, int]:
+        idx = [7 + self.object_names.index(n) for n in names]
+        if idx != list(range(idx[0], idx[0] + len(idx))):
+            raise ValueError(f"{names} must be contiguous in object_names")
+        return (idx[0], idx[-1] + 1)

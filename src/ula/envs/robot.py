@@ -1,0 +1,94 @@
+"""The Franka Emika Panda: published limits and kinematics, and the command guard every command passes.
+
+All figures are Franka's published data for the Panda arm (joint order 1..7).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+ASSETS = Path(__file__).parent / "assets"
+PANDA_XML = ASSETS / "panda.xml"
+
+N_JOINTS = 7
+JOINT_NAMES = tuple(f"joint{i}" for i in range(1, N_JOINTS + 1))
+
+# Joint position limits (rad).
+Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+# Joint velocity limits (rad/s) and acceleration limits (rad/s^2).
+QD_MAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+QDD_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+# Joint torque limits (N m).
+TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+
+# Modified (Craig) DH parameters, one row per joint: a_{i-1} (m), d_i (m), alpha_{i-1} (rad).
+DH_A = np.array([0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088])
+DH_D = np.array([0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0])
+DH_ALPHA = np.array([0.0, -np.pi / 2, np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, np.pi / 2])
+FLANGE_D = 0.107  # m along z7
+FINGERTIP_OFFSET = 0.1034  # m beyond the flange, centre between the fingertips
+
+# Ready pose: fingertips at (0.42, 0, 0.20) m, hand pointing down, fingers spread along the base's y axis.
+HOME_Q = np.array([0.0, -0.171, 0.0, -2.637, 0.0, 2.466, np.pi / 4])
+
+GRIPPER_OPEN = 0.04  # m per finger
+GRIPPER_CLOSED = 0.0
+
+
+def _mdh(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
+    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    return np.array(
+        [
+            [ct, -st, 0.0, a],
+            [st * ca, ct * ca, -sa, -d * sa],
+            [st * sa, ct * sa, ca, d * ca],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def dh_forward_kinematics(q: np.ndarray, tool_offset: float = FLANGE_D) -> np.ndarray:
+    """Forward kinematics from the published DH table.
+
+    Args:
+        q: (7,) joint positions, rad.
+        tool_offset: distance along z7 of the point of interest, m (flange by default).
+
+    Returns:
+        (4, 4) homogeneous transform of the tool frame in the base frame (before the hand's -45 deg yaw).
+    """
+    t = np.eye(4)
+    for i in range(N_JOINTS):
+        t = t @ _mdh(DH_A[i], DH_D[i], DH_ALPHA[i], float(q[i]))
+    tool = np.eye(4)
+    tool[2, 3] = tool_offset
+    return t @ tool
+
+
+def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray = QD_MAX) -> np.ndarray:
+    """Make a joint-velocity command safe to send to the arm.
+
+    A command with any non-finite entry becomes a stop (all zeros): a corrupt command must never move the arm.
+    Each joint is clipped to its velocity limit and, so that integrating it over ``dt`` cannot leave the joint
+    range, to the room left before the position limit.
+
+    Args:
+        qd: (7,) commanded joint velocities, rad/s.
+        q: (7,) current joint positions, rad.
+        dt: control period the command is held for, s.
+        qd_max: (7,) velocity limits to clip to, rad/s (never above the Panda's).
+
+    Returns:
+        (7,) safe joint velocities, rad/s.
+    """
+    qd = np.asarray(qd, dtype=np.float64).reshape(-1)
+    if qd.shape != (N_JOINTS,) or not np.all(np.isfinite(qd)) or not np.all(np.isfinite(q)):
+        return np.zeros(N_JOINTS)
+    limit = np.minimum(np.asarray(qd_max, dtype=np.float64), QD_MAX)
+    qd = np.clip(qd, -limit, limit)
+    room_up = np.maximum(Q_MAX - q, 0.0) / dt
+    room_down = np.maximum(q - Q_MIN, 0.0) / dt
+    return np.clip(qd, -room_down, room_up)

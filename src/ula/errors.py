@@ -1,0 +1,19 @@
+"""Errors raised by ula. Every error derives from :class:`UlaError` and says how to fix the problem."""
+
+from __future__ import annotations
+
+
+class UlaError(Exception):
+    """Root of all errors raised by ula; the CLI prints its message as one line and exits non-zero."""
+
+
+class ConfigError(UlaError):
+    """A configuration or preset value is invalid."""
+
+
+class ArtifactError(UlaError):
+    """A checkpoint, dataset or decoder file is missing, corrupt or made for something else."""
+
+
+class EnvironmentSpecError(UlaError):
+    """An environment name or scene description is unknown or malformed."""

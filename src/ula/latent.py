@@ -1,0 +1,245 @@
+"""Step 2 of the method: a state-conditioned autoencoder, and the decoder artifact a person drives.
+
+Encoder psi(s, a) -> z in [-1, 1]^d (tanh), decoder phi(z, s) -> a, trained on sum ||a - phi(psi(s, a), s)||^2
+over normalised states and actions. The decoder is saved as one self-contained file (:class:`Decoder`) holding
+its weights, the normalisation, the latent size, the environment id and the state layout; it refuses to drive
+an environment with another id or layout.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+import ula
+from ula.data import Dataset
+from ula.envs import StateLayout
+from ula.errors import ArtifactError, ConfigError
+
+FORMAT = "ula-decoder"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class LatentConfig:
+    """Autoencoder settings."""
+
+    latent_dim: int = 1
+    """Size of z (the joystick's degrees of freedom)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer sizes of encoder and decoder."""
+    epochs: int = 300
+    """Passes over the dataset."""
+    batch_size: int = 256
+    """Minibatch size."""
+    learning_rate: float = 3e-3
+    """Adam learning rate (halved every ``epochs // 3`` epochs)."""
+    state_noise: float = 0.01
+    """Std of Gaussian noise added to normalised states during training (robustness to unseen states)."""
+    deadband: float = 0.1
+    """|z| at or below this commands zero velocity: releasing the stick stops the arm."""
+    seed: int = 0
+    """Seed of initialisation and batching."""
+
+    def __post_init__(self) -> None:
+        if self.latent_dim not in (1, 2):
+            raise ConfigError(f"latent.latent_dim must be 1 or 2 (a joystick), got {self.latent_dim}")
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError("latent.epochs and latent.batch_size must be >= 1")
+        if not 0 <= self.deadband < 1:
+            raise ConfigError(f"latent.deadband must be in [0, 1), got {self.deadband}")
+        if not self.learning_rate > 0:
+            raise ConfigError(f"latent.learning_rate must be > 0, got {self.learning_rate}")
+
+
+def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for h in hidden:
+        layers += [nn.Linear(n_in, h), nn.Tanh()]
+        n_in = h
+    layers.append(nn.Linear(n_in, n_out))
+    return nn.Sequential(*layers)
+
+
+class Autoencoder(nn.Module):
+    """psi(s, a) -> z and phi(z, s) -> a, on normalised s and a."""
+
+    def __init__(self, state_dim: int, action_dim: int, latent_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        self.encoder = _mlp(state_dim + action_dim, hidden, latent_dim)
+        self.decoder = _mlp(latent_dim + state_dim, hidden, action_dim)
+
+    def encode(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.encoder(torch.cat([s, a], dim=-1)))
+
+    def decode(self, z: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        return self.decoder(torch.cat([z, s], dim=-1))
+
+    def forward(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.decode(self.encode(s, a), s)
+
+
+class Decoder:
+    """The teleoperation mapping a = phi(z, s), with everything needed to use it safely.
+
+    Call it with z (B, d) in [-1, 1] and states (B, n_obs); it returns joint velocities (B, 7) in rad/s:
+    non-finite z or states give zero, z is clipped to [-1, 1], ||z|| <= deadband gives exactly zero, and the
+    output is clipped to the joint-speed limit stored in the file (never above the Panda's limits).
+    """
+
+    def __init__(self, net: nn.Module, meta: dict[str, Any]) -> None:
+        self.net = net.eval()
+        self.meta = meta
+        self.env_id: str = meta["env_id"]
+        self.layout = StateLayout.from_dict(meta["layout"])
+        self.latent_dim: int = int(meta["latent_dim"])
+        self.deadband: float = float(meta["deadband"])
+        self.qd_limit = np.asarray(meta["qd_limit"], dtype=np.float64)
+        self._s_mean = torch.as_tensor(meta["s_mean"], dtype=torch.float32)
+        self._s_std = torch.as_tensor(meta["s_std"], dtype=torch.float32)
+        self._a_mean = np.asarray(meta["a_mean"])
+        self._a_std = np.asarray(meta["a_std"])
+
+    def __call__(self, z: np.ndarray, states: np.ndarray) -> np.ndarray:
+        z = np.atleast_2d(np.asarray(z, dtype=np.float64))
+        states = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        if z.shape[1] != self.latent_dim or states.shape[1] != len(self.layout.names):
+            raise ConfigError(f"decoder expects z of size {self.latent_dim} and states of size "
+                              f"{len(self.layout.names)}, got {z.shape[1]} and {states.shape[1]}")
+        if len(states) == 1 and len(z) > 1:
+            states = np.repeat(states, len(z), axis=0)
+        bad = ~(np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(states), axis=1))
+        z = np.clip(np.nan_to_num(z), -1.0, 1.0)
+        s = torch.as_tensor(np.nan_to_num(states), dtype=torch.float32)
+        with torch.no_grad():
+            out = self.net((s - self._s_mean) / self._s_std, torch.as_tensor(z, dtype=torch.float32)).numpy()
+        a = out.astype(np.float64) * self._a_std + self._a_mean
+        a = np.clip(np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0), -self.qd_limit, self.qd_limit)
+        stop = bad | (np.linalg.norm(z, axis=1) <= self.deadband)
+        a[stop] = 0.0
+        return a
+
+    def check_env(self, env_id: str, layout: StateLayout) -> None:
+        """Raise if this decoder was made for another environment or state layout."""
+        if env_id != self.env_id:
+            raise ArtifactError(f"decoder was trained for '{self.env_id}', not '{env_id}'; train one for "
+                                f"'{env_id}' with `ula train`")
+        if layout.names != self.layout.names:
+            raise ArtifactError(f"decoder's state layout {self.layout.names} does not match the environment's "
+                                f"{layout.names}")
+
+    def save(self, path: Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        torch.save({"meta": self.meta, "state_dict": self.net.state_dict()}, tmp)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: Path, env_id: str | None = None, layout: StateLayout | None = None) -> "Decoder":
+        """Load a decoder file; with ``env_id`` (and ``layout``) given, refuse one made for another env."""
+        path = Path(path)
+        if not path.exists():
+            raise ArtifactError(f"decoder file {path} does not exist; train one with `ula train`")
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+            meta = blob["meta"]
+            if meta.get("format") != FORMAT:
+                raise ArtifactError(f"{path} is not a ula decoder")
+            net = _DecoderNet(len(meta["layout"]["names"]), len(meta["a_mean"]), int(meta["latent_dim"]),
+                              tuple(meta["hidden"]))
+            net.load_state_dict(blob["state_dict"])
+        except ArtifactError:
+            raise
+        except Exception as exc:  # torch / pickle raise many types for a damaged file
+            raise ArtifactError(f"decoder file {path} is corrupt ({type(exc).__name__}); retrain it with "
+                                "`ula train`") from exc
+        decoder = cls(net, meta)
+        if env_id is not None:
+            decoder.check_env(env_id, layout or decoder.layout)
+        return decoder
+
+
+class _DecoderNet(nn.Module):
+    """phi(z, s) on normalised states; output in normalised action units."""
+
+    def __init__(self, state_dim: int, action_dim: int, latent_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        self.decoder = _mlp(latent_dim + state_dim, hidden, action_dim)
+
+    def forward(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return self.decoder(torch.cat([z, s], dim=-1))
+
+
+def train(dataset: Dataset, config: LatentConfig, qd_limit: np.ndarray, progress: bool = False
+          ) -> tuple[Decoder, dict[str, float]]:
+    """Train the autoencoder on a dataset and return the decoder and training statistics.
+
+    Args:
+        dataset: (s, a) pairs.
+        config: autoencoder settings.
+        qd_limit: (7,) joint-speed limit the decoder's output is clipped to, rad/s.
+        progress: print the loss every tenth of training.
+    """
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    s = dataset.observations.astype(np.float32)
+    a = dataset.actions.astype(np.float32)
+    s_mean, s_std = s.mean(0), s.std(0) + 1e-3
+    a_mean, a_std = a.mean(0), a.std(0) + 1e-3
+    s_n = torch.as_tensor((s - s_mean) / s_std)
+    a_n = torch.as_tensor((a - a_mean) / a_std)
+    ae = Autoencoder(s.shape[1], a.shape[1], config.latent_dim, config.hidden)
+    opt = torch.optim.Adam(ae.parameters(), lr=config.learning_rate)
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, config.epochs // 3), gamma=0.5)
+    n = len(s_n)
+    start = time.time()
+    for epoch in range(config.epochs):
+        perm = torch.as_tensor(rng.permutation(n))
+        total = 0.0
+        for i in range(0, n, config.batch_size):
+            idx = perm[i : i + config.batch_size]
+            s_b = s_n[idx] + config.state_noise * torch.randn(len(idx), s_n.shape[1])
+            loss = ((ae(s_b, a_n[idx]) - a_n[idx]) ** 2).sum(-1).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        sched.step()
+        if progress and (epoch + 1) % max(1, config.epochs // 10) == 0:
+            print(f"  epoch {epoch + 1}/{config.epochs}: loss {total / n:.4f}")
+    with torch.no_grad():
+        recon = ae(s_n, a_n)
+        mse = float(((recon - a_n) ** 2).sum(-1).mean())
+        z = ae.encode(s_n, a_n).numpy()
+    stats = {"train_loss": mse, "seconds": time.time() - start, "z_min": float(z.min()), "z_max": float(z.max()),
+             "pairs": n}
+
+    net = _DecoderNet(s.shape[1], a.shape[1], config.latent_dim, config.hidden)
+    net.decoder.load_state_dict(ae.decoder.state_dict())
+    meta = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "env_id": dataset.env_id,
+        "layout": dataset.layout.to_dict(),
+        "latent_dim": config.latent_dim,
+        "hidden": list(config.hidden),
+        "deadband": config.deadband,
+        "qd_limit": [float(x) for x in qd_limit],
+        "s_mean": [float(x) for x in s_mean],
+        "s_std": [float(x) for x in s_std],
+        "a_mean": [float(x) for x in a_mean],
+        "a_std": [float(x) for x in a_std],
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(config).items()},
+        "dataset_source": dataset.source,
+        "train_loss": mse,
+        "ula_version": ula.__version__,
+    }
+    return Decoder(net, meta), stats

@@ -1,0 +1,266 @@
+"""Step 1 of the method: Soft Actor-Critic on the intrinsic reward, with checkpoints that resume.
+
+Layout of a pre-training directory::
+
+    pretrain/
+      checkpoint/model.zip, replay.pkl, state.npz, progress.json   latest resumable state
+      snapshots/policy_<steps>.zip                                  policies kept for rollouts
+      tb/                                                           TensorBoard logs
+      policy.zip                                                    final policy
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from ula import envs
+from ula.errors import ArtifactError, ConfigError
+from ula.reward import IntrinsicReward, RewardConfig
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Soft Actor-Critic settings (stable-baselines3)."""
+
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layer sizes of actor and critics."""
+    learning_rate: float = 3e-4
+    """Adam learning rate."""
+    batch_size: int = 256
+    """Minibatch size."""
+    buffer_size: int = 200_000
+    """Replay buffer capacity (transitions)."""
+    learning_starts: int = 1_000
+    """Random-action steps before the first update."""
+    train_freq: int = 1
+    """Environment steps between updates."""
+    gradient_steps: int = 1
+    """Gradient steps per update."""
+    gamma: float = 0.95
+    """Discount; short horizons suit a reward that changes as the buffer fills."""
+    ent_coef: str = "auto"
+    """Entropy coefficient ('auto', 'auto_0.1' or a number as text)."""
+    target_entropy: float | None = None
+    """Target entropy for 'auto' (None: -action_dim). Higher keeps the policy more stochastic."""
+
+    def __post_init__(self) -> None:
+        for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"sac.{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.gamma < 1:
+            raise ConfigError(f"sac.gamma must be in (0, 1), got {self.gamma}")
+        if not self.learning_rate > 0:
+            raise ConfigError(f"sac.learning_rate must be > 0, got {self.learning_rate}")
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """Pre-training settings."""
+
+    env: str = "opening"
+    """Task name."""
+    total_steps: int = 40_000
+    """Environment steps (10 Hz decisions)."""
+    seed: int = 0
+    """Seed of SAC, the environment and placements."""
+    checkpoint_every: int = 5_000
+    """Steps between resumable checkpoints (also kept as rollout snapshots)."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """Intrinsic reward settings."""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """SAC settings."""
+    progress: bool = True
+    """Show a progress bar with the reward terms."""
+
+    def __post_init__(self) -> None:
+        if self.total_steps < 1:
+            raise ConfigError(f"pretrain.total_steps must be >= 1, got {self.total_steps}")
+        if self.checkpoint_every < 1:
+            raise ConfigError(f"pretrain.checkpoint_every must be >= 1, got {self.checkpoint_every}")
+
+
+class IntrinsicRewardWrapper(gym.Wrapper):
+    """Replaces the (zero) task reward by the intrinsic reward; logs the terms in ``info``."""
+
+    def __init__(self, env: gym.Env, config: RewardConfig) -> None:
+        super().__init__(env)
+        layout = env.unwrapped.layout
+        self._slice = slice(*layout.entropy_slice)
+        self.reward_fn = IntrinsicReward(config, layout.entropy_slice[1] - layout.entropy_slice[0])
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._start = obs[self._slice].copy()
+        self._moved = 0.0
+        return obs, info
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = self.env.step(action)
+        reward, terms = self.reward_fn(obs[self._slice], info["ee_to_object"])
+        self._moved = max(self._moved, float(np.linalg.norm(obs[self._slice] - self._start)))
+        info = {**info, **terms, "object_moved": self._moved}
+        return obs, reward, terminated, truncated, info
+
+
+def make_training_env(config: PretrainConfig) -> IntrinsicRewardWrapper:
+    """The task env, in its time limit, with the intrinsic reward."""
+    return IntrinsicRewardWrapper(envs.make(config.env), config.reward)
+
+
+class _Progress:
+    """SB3 callback: progress bar with reward terms, TensorBoard scalars, periodic checkpoints."""
+
+    def __init__(self, run: "Pretrainer") -> None:
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        outer = self
+
+        class Callback(BaseCallback):
+            def _on_step(self) -> bool:
+                return outer.on_step(self)
+
+            def _on_training_end(self) -> None:
+                if outer.bar is not None:
+                    outer.bar.close()
+
+        self.callback = Callback()
+        self.run = run
+        self.bar = None
+        self.terms = {"entropy": 0.0, "distance": 0.0}
+        self.episode_objects: list[float] = []
+        self.episode_moved: list[float] = []
+
+    def on_step(self, cb) -> bool:
+        run = self.run
+        if self.bar is None and run.config.progress:
+            self.bar = tqdm(total=run.config.total_steps, initial=cb.model.num_timesteps - 1, desc="pretrain",
+                            unit="step", dynamic_ncols=True, mininterval=1.0)
+        info = cb.locals["infos"][0]
+        for key in self.terms:
+            self.terms[key] = 0.99 * self.terms[key] + 0.01 * info[key]
+            cb.logger.record(f"intrinsic/{key}", info[key])
+        if cb.locals["dones"][0]:
+            final = float(info["terminal_observation"][run.layout.error_slice[0]])
+            self.episode_objects.append(final)
+            self.episode_moved.append(info["object_moved"])
+            cb.logger.record("intrinsic/final_object_state", final)
+            cb.logger.record("intrinsic/object_moved", info["object_moved"])
+            if self.bar is not None and len(self.episode_moved) % 20 == 0:
+                recent = np.array(self.episode_moved[-20:])
+                self.bar.write(f"step {cb.model.num_timesteps}: object moved (max |s_O - s_O(0)|) in the last 20 "
+                               f"episodes: mean {recent.mean():.3f}, max {recent.max():.3f}")
+        if self.bar is not None:
+            self.bar.update(1)
+            if cb.model.num_timesteps % 50 == 0:
+                log_ent = getattr(cb.model, "log_ent_coef", None)
+                ent = log_ent.exp().item() if log_ent is not None else float(cb.model.ent_coef_tensor)
+                self.bar.set_postfix(entropy=f"{self.terms['entropy']:.2f}", dist=f"{self.terms['distance']:.3f}",
+                                     alpha=f"{ent:.3f}")
+        if cb.model.num_timesteps % run.config.checkpoint_every == 0:
+            run.save_checkpoint(cb.model)
+        return True
+
+
+class Pretrainer:
+    """Runs (or resumes) pre-training in a directory.
+
+    Args:
+        config: pre-training settings.
+        out: the pre-training directory (created).
+    """
+
+    def __init__(self, config: PretrainConfig, out: Path) -> None:
+        self.config = config
+        self.out = Path(out)
+        self.ckpt = self.out / "checkpoint"
+        self.snapshots = self.out / "snapshots"
+        self.env = make_training_env(config)
+        self.layout = self.env.unwrapped.layout
+
+    def _new_model(self):
+        from stable_baselines3 import SAC
+
+        cfg = self.config.sac
+        ent_coef: Any = cfg.ent_coef
+        try:
+            ent_coef = float(ent_coef)
+        except ValueError:
+            pass
+        return SAC(
+            "MlpPolicy",
+            self.env,
+            learning_rate=cfg.learning_rate,
+            buffer_size=min(cfg.buffer_size, self.config.total_steps),
+            learning_starts=cfg.learning_starts,
+            batch_size=cfg.batch_size,
+            gamma=cfg.gamma,
+            train_freq=cfg.train_freq,
+            gradient_steps=cfg.gradient_steps,
+            ent_coef=ent_coef,
+            target_entropy=cfg.target_entropy if cfg.target_entropy is not None else "auto",
+            policy_kwargs={"net_arch": list(cfg.hidden)},
+            tensorboard_log=str(self.out / "tb"),
+            seed=self.config.seed,
+            device="cpu",
+            verbose=0,
+        )
+
+    def save_checkpoint(self, model) -> None:
+        """Write the resumable state atomically enough: files first, progress.json last."""
+        self.ckpt.mkdir(parents=True, exist_ok=True)
+        self.snapshots.mkdir(parents=True, exist_ok=True)
+        steps = int(model.num_timesteps)
+        model.save(self.ckpt / "model.zip")
+        model.save_replay_buffer(self.ckpt / "replay.pkl")
+        reward_state = self.env.reward_fn.state_dict()
+        np.savez(self.ckpt / "state.npz", buffer=reward_state["buffer"], count=reward_state["count"])
+        model.policy.save(self.snapshots / f"policy_{steps:08d}.pt")
+        tmp = self.ckpt / "progress.json.tmp"
+        tmp.write_text(json.dumps({"steps": steps, "config": asdict(self.config)}, indent=2, default=str))
+        os.replace(tmp, self.ckpt / "progress.json")
+
+    def _resume(self):
+        from stable_baselines3 import SAC
+
+        progress = self.ckpt / "progress.json"
+        if not progress.exists():
+            return None
+        try:
+            saved = json.loads(progress.read_text())
+            model = SAC.load(self.ckpt / "model.zip", env=self.env, device="cpu")
+            model.load_replay_buffer(self.ckpt / "replay.pkl")
+            state = np.load(self.ckpt / "state.npz")
+            self.env.reward_fn.load_state_dict({"buffer": state["buffer"], "count": int(state["count"])})
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, RuntimeError) as exc:
+            raise ArtifactError(
+                f"checkpoint in {self.ckpt} is corrupt ({type(exc).__name__}: {exc}); delete the folder to start over"
+            ) from exc
+        if saved["config"]["env"] != self.config.env:
+            raise ArtifactError(f"checkpoint in {self.ckpt} is for env '{saved['config']['env']}', not "
+                                f"'{self.config.env}'; use another --out")
+        model.set_random_seed(self.config.seed + int(saved["steps"]))
+        return model
+
+    def run(self) -> Path:
+        """Train to ``total_steps`` (resuming from the latest checkpoint); returns the final policy path."""
+        final = self.out / "policy.pt"
+        model = self._resume()
+        if model is None:
+            model = self._new_model()
+        remaining = self.config.total_steps - int(model.num_timesteps)
+        if remaining > 0:
+            cb = _Progress(self)
+            model.learn(remaining, callback=cb.callback, reset_num_timesteps=False, tb_log_name="sac")
+            self.save_checkpoint(model)
+            self.episode_objects = cb.episode_objects
+        model.policy.save(final)
+        return final
