@@ -154,7 +154,7 @@ def collect(env_name: str, policies: list[Policy], n_pairs: int, seed: int, sour
     episode = 0
     for policy in policies:
         count = 0
-        while count < share and sum(map(len, act_l)) < n_pairs:
+        while count < share and len(act_l) < n_pairs:
             obs, _ = env.reset(seed=seed + episode)
             done = False
             while not done:

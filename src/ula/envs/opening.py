@@ -68,6 +68,10 @@ class OpeningEnv(PandaTaskEnv):
     def goals(self) -> list[np.ndarray]:
         return [np.array([g]) for g in GOAL_OPENINGS]
 
+    def coverage_edges(self) -> np.ndarray:
+        """5 cm bins over the drawer's travel."""
+        return np.linspace(0.0, DRAWER_TRAVEL, int(round(DRAWER_TRAVEL / 0.05)) + 1)
+
     def start_options(self) -> list[dict[str, Any]]:
         """Initial object states used for evaluation."""
         return [{"opening": o} for o in START_OPENINGS]

@@ -1,0 +1,93 @@
+"""The ``ula`` command: thin wrappers over the library's stages.
+
+    ula run ENV --out DIR [--seed N] [--preset NAME|FILE]     all stages in a row, writes DIR/results.json
+    ula pretrain ENV --out DIR ...                           SAC on the intrinsic reward (resumes)
+    ula rollout ENV --out DIR [--policy ours|random] ...     dataset + coverage histogram
+    ula train ENV --out DIR [--policy ours|random] ...       autoencoder -> DIR/decoders/<policy>.pt
+    ula eval ENV --decoder FILE [--placement-seed N] ...     simulated human on unseen placements
+
+Errors print one line (``ula: error: ...``) and exit with status 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ula.errors import UlaError
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ula", description="Unsupervised latent actions for assistive teleoperation.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def stage(name: str, help_: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_)
+        p.add_argument("env", help="environment name (e.g. opening)")
+        p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
+        p.add_argument("--seed", type=int, default=0, help="seed of every stage")
+        p.add_argument("--preset", default="default", help="preset name (default, quick) or JSON file")
+        return p
+
+    stage("run", "pre-train, roll out, train and evaluate (ours and the random-policy ablation)")
+    stage("pretrain", "SAC on the intrinsic reward; resumes from the latest checkpoint")
+    for name, help_ in (("rollout", "collect a dataset and print its coverage"), ("train", "train a decoder")):
+        p = stage(name, help_)
+        p.add_argument("--policy", choices=("ours", "random"), default="ours", help="which policy's data")
+        p.add_argument("--force", action="store_true", help="redo even if the output exists")
+    p = stage("eval", "evaluate a decoder with the simulated human")
+    p.add_argument("--decoder", type=Path, required=True, help="decoder file (.pt)")
+    p.add_argument("--placement-seed", type=int, default=None, help="seed of the evaluation placements")
+    p.add_argument("--placements", type=int, default=None, help="number of placements")
+    return parser
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from ula import envs, pipeline
+    from ula.config import load_preset
+
+    envs.env_id(args.env)  # unknown env: one clear error before any work
+    config = load_preset(args.preset, args.env, args.seed)
+    out: Path = args.out
+    if args.command == "run":
+        pipeline.run(config, out, preset=args.preset)
+    elif args.command == "pretrain":
+        pipeline.pretrain(config, out)
+    elif args.command == "rollout":
+        pipeline.rollout(config, out, args.policy, force=args.force)
+    elif args.command == "train":
+        print(pipeline.train(config, out, args.policy, force=args.force))
+    elif args.command == "eval":
+        ecfg = config.eval
+        if args.placement_seed is not None:
+            ecfg = dataclasses.replace(ecfg, placement_seed=args.placement_seed)
+        if args.placements is not None:
+            ecfg = dataclasses.replace(ecfg, n_placements=args.placements)
+        result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg)
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
+        path.write_text(json.dumps(result, indent=2))
+        print(f"final error {result['mean_final_error'] * 100:.2f} +- {result['std_final_error'] * 100:.2f} cm, "
+              f"closest {result['mean_closest_error'] * 100:.2f} cm over {result['n']} episodes -> {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``ula`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except UlaError as exc:
+        print(f"ula: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ula: interrupted; finished stages and the latest checkpoint are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

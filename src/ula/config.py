@@ -1,0 +1,129 @@
+"""The configuration of a whole run, its presets, and overrides from a JSON file.
+
+A preset is a name (``default``, ``quick``) or the path of a JSON file that names a base preset and
+overrides fields, e.g. ``{"base": "default", "pretrain": {"total_steps": 80000}, "eval": {"n_placements": 20}}``.
+Unknown fields and values of the wrong type are rejected with the field's name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ula.data import RolloutConfig
+from ula.errors import ConfigError
+from ula.evaluate import EvalConfig
+from ula.human import HumanConfig
+from ula.latent import LatentConfig
+from ula.pretrain import PretrainConfig, SACConfig
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything ``ula run`` does, stage by stage."""
+
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    """Step 1: SAC on the intrinsic reward."""
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    """Dataset collection from the pre-trained policy (and from the random policy of the ablation)."""
+    latent: LatentConfig = field(default_factory=LatentConfig)
+    """Step 2: the autoencoder."""
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    """Evaluation with the simulated human."""
+
+
+def _default() -> RunConfig:
+    return RunConfig(
+        pretrain=PretrainConfig(total_steps=50_000, checkpoint_every=5_000, sac=SACConfig(target_entropy=-3.5)),
+        rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5),
+        latent=LatentConfig(epochs=200),
+        eval=EvalConfig(n_placements=10),
+    )
+
+
+def _quick() -> RunConfig:
+    """A smoke test of every stage in well under a minute (nothing is learned)."""
+    return RunConfig(
+        pretrain=PretrainConfig(total_steps=600, checkpoint_every=300, progress=False,
+                                sac=SACConfig(learning_starts=200, batch_size=64, hidden=(32, 32))),
+        rollout=RolloutConfig(n_pairs=400, n_snapshots=2),
+        latent=LatentConfig(epochs=5, hidden=(16, 16)),
+        eval=EvalConfig(n_placements=1, human=HumanConfig(grid=5, horizon=1)),
+    )
+
+
+PRESETS: dict[str, typing.Callable[[], RunConfig]] = {"default": _default, "quick": _quick}
+
+
+def _coerce(value: Any, tp: Any, name: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        raise ConfigError(f"{name} must be an object of fields")
+    if origin is tuple:
+        if not isinstance(value, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            raise ConfigError(f"{name} must be a list of integers, got {value!r}")
+        return tuple(value)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        if value is None and type(None) in typing.get_args(tp):
+            return None
+        tp = next(a for a in typing.get_args(tp) if a is not type(None))
+    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if tp in (int, str, bool) and type(value) is tp:
+        return value
+    raise ConfigError(f"{name} must be of type {getattr(tp, '__name__', tp)}, got {value!r}")
+
+
+def override(config: Any, changes: dict[str, Any], prefix: str = "") -> Any:
+    """A copy of a (nested) dataclass config with ``changes`` applied; validates names, types and values."""
+    if not isinstance(changes, dict):
+        raise ConfigError(f"{prefix or 'preset'} must be an object of fields, got {changes!r}")
+    hints = typing.get_type_hints(type(config))
+    fields = {f.name for f in dataclasses.fields(config)}
+    updates = {}
+    for key, value in changes.items():
+        name = f"{prefix}{key}"
+        if key not in fields:
+            raise ConfigError(f"unknown config field '{name}'; known: {', '.join(sorted(fields))}")
+        current = getattr(config, key)
+        if dataclasses.is_dataclass(current):
+            updates[key] = override(current, value, prefix=f"{name}.")
+        else:
+            updates[key] = _coerce(value, hints[key], name)
+    return dataclasses.replace(config, **updates)  # __post_init__ validates values
+
+
+def load_preset(preset: str, env: str, seed: int) -> RunConfig:
+    """The run config of a preset name or JSON file, for ``env`` and ``seed``."""
+    if preset in PRESETS:
+        config, changes = PRESETS[preset](), {}
+    else:
+        path = Path(preset)
+        if not path.exists():
+            raise ConfigError(f"unknown preset '{preset}'; use one of {', '.join(PRESETS)} or a JSON file path")
+        try:
+            changes = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"preset file {path} is not valid JSON ({exc})") from exc
+        if not isinstance(changes, dict):
+            raise ConfigError(f"preset file {path} must hold a JSON object")
+        base = changes.pop("base", "default")
+        if base not in PRESETS:
+            raise ConfigError(f"preset field 'base' must be one of {', '.join(PRESETS)}, got {base!r}")
+        config = PRESETS[base]()
+    config = override(config, changes)
+    return dataclasses.replace(
+        config,
+        pretrain=dataclasses.replace(config.pretrain, env=env, seed=seed),
+        rollout=dataclasses.replace(config.rollout, seed=seed),
+        latent=dataclasses.replace(config.latent, seed=seed),
+    )
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """JSON-ready form of a config."""
+    return json.loads(json.dumps(dataclasses.asdict(config), default=str))

@@ -1,0 +1,82 @@
+"""Evaluation of a decoder with the simulated human on placements it never saw."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from ula import envs
+from ula.errors import ConfigError
+from ula.human import HumanConfig, SimulatedHuman, run_episode
+from ula.latent import Decoder
+
+# Placement seeds at and above this value are kept out of pre-training and rollouts.
+EVAL_SEED_BASE = 1_000_000
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Which episodes the simulated human drives."""
+
+    n_placements: int = 10
+    """Object placements drawn from p(M) with ``placement_seed``."""
+    placement_seed: int = EVAL_SEED_BASE
+    """Seed of the placements (pre-training and rollouts use seeds below ``EVAL_SEED_BASE``)."""
+    human: HumanConfig = HumanConfig()
+    """Simulated-human settings."""
+
+    def __post_init__(self) -> None:
+        if self.n_placements < 1:
+            raise ConfigError(f"eval.n_placements must be >= 1, got {self.n_placements}")
+
+
+def placements(env_name: str, n: int, seed: int) -> list[dict[str, float]]:
+    """``n`` placements of ``env_name`` drawn from p(M) with ``seed``."""
+    env = envs.make(env_name)
+    rng = np.random.default_rng(seed)
+    out = [env.unwrapped.sample_placement(rng) for _ in range(n)]
+    env.close()
+    return out
+
+
+def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool = True,
+             label: str = "eval") -> dict[str, Any]:
+    """Run the simulated human for every placement x start state x goal.
+
+    Returns:
+        dict with per-episode records and the mean / std of the final and the closest state error.
+    """
+    env = envs.make(env_name)
+    base = env.unwrapped
+    decoder.check_env(env.spec.id, base.layout)
+    human = SimulatedHuman(base, decoder, config.human)
+    episodes = []
+    cases = [(p, s, g) for p in placements(env_name, config.n_placements, config.placement_seed)
+             for s in base.start_options() for g in base.goals()]
+    for i, (placement, start, goal) in enumerate(tqdm(cases, desc=label, disable=not progress, mininterval=1.0)):
+        options = {**start, "placement": placement, "q": envs.robot.HOME_Q}
+        result = run_episode(env, human, goal, options, seed=config.placement_seed + i)
+        episodes.append({
+            "placement": placement,
+            "start": {k: float(v) for k, v in start.items()},
+            "goal": [float(x) for x in goal],
+            "final_error": result["final_error"],
+            "closest_error": result["closest_error"],
+            "final_state": result["trajectory"][-1],
+        })
+    env.close()
+    final = np.array([e["final_error"] for e in episodes])
+    closest = np.array([e["closest_error"] for e in episodes])
+    return {
+        "final_error": final.tolist(),
+        "closest_error": closest.tolist(),
+        "mean_final_error": float(final.mean()),
+        "std_final_error": float(final.std(ddof=1)) if len(final) > 1 else 0.0,
+        "mean_closest_error": float(closest.mean()),
+        "std_closest_error": float(closest.std(ddof=1)) if len(closest) > 1 else 0.0,
+        "n": len(episodes),
+        "episodes": episodes,
+    }

@@ -1,0 +1,151 @@
+"""The stages of the method as functions over one run directory, and ``run`` that chains them.
+
+Run directory::
+
+    DIR/config.json                    the resolved run config
+    DIR/pretrain/                      SAC checkpoints, snapshots, TensorBoard logs (see ula.pretrain)
+    DIR/datasets/{ours,random}.h5      rollouts (see ula.data), with coverage_{ours,random}.json
+    DIR/decoders/{ours,random}.pt      decoder artifacts (see ula.latent)
+    DIR/results.json                   evaluation of every method, stage timings
+
+Every stage skips work whose output already exists, so an interrupted ``run`` resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ula import data, envs, latent
+from ula.config import RunConfig, to_dict
+from ula.errors import ArtifactError
+from ula.evaluate import EvalConfig, evaluate
+from ula.pretrain import Pretrainer
+
+METHODS = ("ours", "random")
+
+
+def _log(msg: str) -> None:
+    print(f"[ula] {msg}", flush=True)
+
+
+def pretrain(config: RunConfig, out: Path) -> Path:
+    """Stage 1: SAC on the intrinsic reward (resumes from the latest checkpoint)."""
+    final = Pretrainer(config.pretrain, out / "pretrain").run()
+    _log(f"policy: {final}")
+    return final
+
+
+def snapshot_files(out: Path, n: int) -> list[Path]:
+    """The last ``n`` pre-training snapshots, oldest first."""
+    snaps = sorted((out / "pretrain" / "snapshots").glob("policy_*.pt"))
+    if not snaps:
+        raise ArtifactError(f"no pre-training snapshots in {out / 'pretrain'}; run `ula pretrain` first")
+    return snaps[-n:]
+
+
+def coverage_edges(env_name: str) -> np.ndarray:
+    """Histogram bins of the error variable: the environment's own (5 cm over the drawer's travel)."""
+    env = envs.make(env_name)
+    edges = env.unwrapped.coverage_edges()
+    env.close()
+    return edges
+
+
+def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = False) -> data.Dataset:
+    """Collect the dataset of ``method`` ('ours': pre-training snapshots, 'random': uniform random policy)."""
+    path = out / "datasets" / f"{method}.h5"
+    if path.exists() and not force:
+        dataset = data.Dataset.load(path)
+    else:
+        cfg = config.rollout
+        env_name = config.pretrain.env
+        if method == "ours":
+            files = snapshot_files(out, cfg.n_snapshots)
+            policies = [data.sac_policy(f, cfg.deterministic) for f in files]
+            source = {"policy": "sac-snapshots", "files": [f.name for f in files], "seed": cfg.seed,
+                      "deterministic": cfg.deterministic}
+        else:
+            env = envs.make(env_name)
+            policies = [data.random_policy(env, np.random.default_rng(cfg.seed))]
+            env.close()
+            source = {"policy": "uniform-random", "seed": cfg.seed}
+        # Rollout episodes use seeds far from pre-training's and below the evaluation placements'.
+        dataset = data.collect(env_name, policies, cfg.n_pairs, seed=500_000 + cfg.seed * 10_000, source=source)
+        dataset.save(path)
+    cov = data.coverage(dataset, coverage_edges(config.pretrain.env))
+    (out / "datasets" / f"coverage_{method}.json").write_text(json.dumps(cov, indent=2))
+    _log(f"dataset {path} ({method}):\n{data.format_coverage(cov)}")
+    return dataset
+
+
+def train(config: RunConfig, out: Path, method: str = "ours", force: bool = False) -> Path:
+    """Stage 2: the autoencoder on the dataset of ``method``; returns the decoder file."""
+    path = out / "decoders" / f"{method}.pt"
+    if path.exists() and not force:
+        return path
+    dataset = data.Dataset.load(out / "datasets" / f"{method}.h5")
+    env = envs.make(config.pretrain.env)
+    cfg = dataclasses.replace(config.latent, latent_dim=env.unwrapped.latent_dim)
+    decoder, stats = latent.train(dataset, cfg, env.unwrapped.qd_limit)
+    env.close()
+    decoder.save(path)
+    _log(f"decoder {path}: reconstruction loss {stats['train_loss']:.4f} (normalised units), "
+         f"{stats['seconds']:.1f} s")
+    return path
+
+
+def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, label: str = "eval"
+                     ) -> dict[str, Any]:
+    """Evaluate one decoder file with the simulated human."""
+    decoder = latent.Decoder.load(decoder_path, env_id=envs.env_id(env_name))
+    return evaluate(env_name, decoder, config, label=label)
+
+
+def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]:
+    """Pre-train, roll out, train and evaluate 'ours' and the random-policy ablation; writes results.json."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(to_dict(config), indent=2))
+    env_name = config.pretrain.env
+    timings: dict[str, float] = {}
+
+    def timed(name: str, fn, *args, **kwargs):
+        start = time.time()
+        value = fn(*args, **kwargs)
+        timings[name] = round(time.time() - start, 1)
+        _log(f"{name}: {timings[name]} s")
+        return value
+
+    timed("pretrain", pretrain, config, out)
+    coverages = {}
+    methods: dict[str, Any] = {}
+    for method in METHODS:
+        timed(f"rollout_{method}", rollout, config, out, method)
+        coverages[method] = json.loads((out / "datasets" / f"coverage_{method}.json").read_text())
+        timed(f"train_{method}", train, config, out, method)
+    for method in METHODS:
+        methods[method] = timed(f"eval_{method}", evaluate_decoder, env_name, out / "decoders" / f"{method}.pt",
+                                config.eval, label=f"eval {method}")
+    timings["total"] = round(sum(timings.values()), 1)
+    results = {
+        "env": envs.env_id(env_name),
+        "preset": preset,
+        "seed": config.pretrain.seed,
+        "metric": "final_error: |goal - final object state|; closest_error: |goal - closest object state| (m)",
+        "methods": methods,
+        "coverage": coverages,
+        "timings_s": timings,
+    }
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    for method in METHODS:
+        m = methods[method]
+        _log(f"{method:>7}: final error {m['mean_final_error'] * 100:.2f} +- {m['std_final_error'] * 100:.2f} cm, "
+             f"closest {m['mean_closest_error'] * 100:.2f} cm (n={m['n']})")
+    _log(f"results: {out / 'results.json'} (total {timings['total']} s)")
+    return results
