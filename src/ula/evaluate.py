@@ -67,6 +67,7 @@ def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool
             "closest_error": result["closest_error"],
             "final_state": result["trajectory"][-1],
         })
+    human.close()
     env.close()
     final = np.array([e["final_error"] for e in episodes])
     closest = np.array([e["closest_error"] for e in episodes])

@@ -5,14 +5,16 @@ contains z = 0 (the released stick), with the simulator as the transition model 
 
     J(z) = ||s*_O - s_O(T^H(s, phi(z, s)))||^2 + robot_weight * d(ee, nearest object)^2 (after the same H steps)
 
-* Look-ahead: the decoded action a = phi(z, s) is held for ``horizon`` control steps (H) and simulated with
-  ``mujoco.rollout`` from the exact current physics state, all candidates at once.
+* Look-ahead: each candidate z is held for ``horizon`` control steps (H), as a person holds the stick; the
+  action is re-decoded from the simulated state at every step (a_h = phi(z, s_h)), and the physics is run
+  with ``mujoco.rollout`` from the exact current physics state, all candidates at once.
 * Robot part of the goal: s* over object state alone is flat until the arm touches the object (no z changes
   s_O), so the goal's robot part is "end-effector at the object" (the same shaping as the pre-training
   reward), weighted so that object error dominates once the object moves. The same objective serves every
   method, so the comparison stays fair.
 * Stopping: the human keeps the stick released (z = 0, which the decoder maps to zero velocity) unless some
-  z lowers J by more than ``tolerance`` -- as a person lets go of the stick when no push helps.
+  z lowers J by more than ``tolerance`` -- as a person lets go of the stick when no push helps. Once the
+  stick is released and nothing moves, the human stays put (the same state gives the same choice).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from ula.envs import robot
 from ula.envs.base import PandaTaskEnv
 from ula.errors import ConfigError
 from ula.latent import Decoder
@@ -34,16 +37,18 @@ from ula.latent import Decoder
 class HumanConfig:
     """Settings of the simulated human."""
 
-    grid: int = 21
+    grid: int = 11
     """Candidate values per latent dimension (odd, so z = 0 is one of them)."""
-    horizon: int = 2
-    """Control steps each candidate is held for in the look-ahead."""
+    horizon: int = 4
+    """Control steps each candidate is held for in the look-ahead (0.4 s at 10 Hz)."""
     robot_weight: float = 0.1
     """Weight of the squared end-effector-to-object distance in J."""
     tolerance: float = 1e-5
     """Least decrease of J (m^2) worth pushing the stick for; otherwise z = 0."""
     threads: int = 2
     """Threads of ``mujoco.rollout``."""
+    rest_tolerance: float = 1e-6
+    """Largest change of the state (rad, m) that counts as "nothing moved" after releasing the stick."""
 
     def __post_init__(self) -> None:
         if self.grid < 3 or self.grid % 2 == 0:
@@ -75,38 +80,63 @@ class SimulatedHuman:
         self.decoder = decoder
         self.config = config
         self.candidates = latent_grid(config.grid, decoder.latent_dim)
+        self._pool = rollout.Rollout(nthread=config.threads)
         self._scratch = [mujoco.MjData(env.model) for _ in range(config.threads)]
         self._probe = mujoco.MjData(env.model)
         self._err = slice(env.layout.error_slice[0] - 7, env.layout.error_slice[1] - 7)
+
+    def close(self) -> None:
+        """Stop the look-ahead thread pool."""
+        self._pool.close()
 
     def cost(self, data: mujoco.MjData, goal: np.ndarray) -> float:
         """J for the state held in ``data`` (kinematics must be current)."""
         err = self.env.object_state(data)[self._err] - goal
         return float(err @ err + self.config.robot_weight * self.env.ee_to_object(data) ** 2)
 
-    def decide(self, goal: np.ndarray) -> tuple[np.ndarray, float]:
-        """Pick z for the current state; returns (z, J of the chosen z)."""
+    def lookahead(self, goal: np.ndarray) -> np.ndarray:
+        """J of every candidate z held for ``horizon`` control steps, re-decoded at every step."""
         env, cfg = self.env, self.config
-        obs = env.observation()
-        actions = self.decoder(self.candidates, obs)
-        actions = np.array([env.guard(a) for a in actions])
-        n = len(actions)
-        ctrl = np.repeat(env.data.ctrl[None], n, axis=0)
-        ctrl[:, env.arm_ctrl] = actions
-        nstep = cfg.horizon * env.n_substeps
-        control = np.repeat(ctrl[:, None, :], nstep, axis=1)
-        state0 = env.physics_state()
-        states, _ = rollout.rollout(env.model, self._scratch, np.repeat(state0[None], n, axis=0), control,
-                                    nstep=nstep)
+        n = len(self.candidates)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        states = np.repeat(env.physics_state()[None], n, axis=0)
+        obs = np.repeat(env.observation()[None], n, axis=0)
+        ctrl = np.repeat(env.data.ctrl[None], n, axis=0)
         costs = np.empty(n)
-        for i in range(n):
-            mujoco.mj_setState(env.model, self._probe, states[i, -1], spec)
-            mujoco.mj_kinematics(env.model, self._probe)
-            costs[i] = self.cost(self._probe, goal)
+        for _ in range(cfg.horizon):
+            actions = self.decoder(self.candidates, obs)
+            for i in range(n):
+                ctrl[i, env.arm_ctrl] = robot.guard_velocity(actions[i], obs[i, :7], env.control_dt, env.qd_limit)
+            control = np.repeat(ctrl[:, None, :], env.n_substeps, axis=1)
+            traj, _ = self._pool.rollout(env.model, self._scratch, states, control, nstep=env.n_substeps)
+            states = traj[:, -1]
+            for i in range(n):
+                mujoco.mj_setState(env.model, self._probe, states[i], spec)
+                mujoco.mj_kinematics(env.model, self._probe)
+                obs[i] = env.observation(self._probe)
+                costs[i] = self.cost(self._probe, goal)
+        return costs
+
+    def reset(self) -> None:
+        """Forget the previous decision (call at the start of an episode)."""
+        self._rest: tuple[np.ndarray, float] | None = None
+
+    def decide(self, goal: np.ndarray) -> tuple[np.ndarray, float]:
+        """Pick z for the current state; returns (z, J of the chosen z).
+
+        A human who let go of the stick while nothing moves keeps it released: if the last choice was z = 0
+        and the state has not changed since (within ``rest_tolerance``), the look-ahead would see the same
+        state again, so it is skipped.
+        """
+        obs = self.env.observation()
+        rest = getattr(self, "_rest", None)
+        if rest is not None and np.max(np.abs(obs - rest[0])) <= self.config.rest_tolerance:
+            return self.candidates[0], rest[1]
+        costs = self.lookahead(goal)
         best = int(np.argmin(costs))
-        if costs[0] - costs[best] <= cfg.tolerance:  # candidates[0] is z = 0
+        if costs[0] - costs[best] <= self.config.tolerance:  # candidates[0] is z = 0
             best = 0
+        self._rest = (obs, float(costs[0])) if best == 0 else None
         return self.candidates[best], float(costs[best])
 
 
@@ -121,6 +151,7 @@ def run_episode(env: Any, human: SimulatedHuman, goal: np.ndarray, options: dict
     """
     base: PandaTaskEnv = env.unwrapped
     obs, _ = env.reset(seed=seed, options=options)
+    human.reset()
     err = slice(*base.layout.error_slice)
     trajectory = [obs[err].copy()]
     inputs = []

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -240,7 +239,7 @@ class Pretrainer:
             model.load_replay_buffer(self.ckpt / "replay.pkl")
             state = np.load(self.ckpt / "state.npz")
             self.env.reward_fn.load_state_dict({"buffer": state["buffer"], "count": int(state["count"])})
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, RuntimeError) as exc:
+        except Exception as exc:  # SB3, pickle, numpy and json raise many types for a damaged checkpoint
             raise ArtifactError(
                 f"checkpoint in {self.ckpt} is corrupt ({type(exc).__name__}: {exc}); delete the folder to start over"
             ) from exc

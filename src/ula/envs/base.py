@@ -182,8 +182,9 @@ class PandaTaskEnv(gym.Env):
         """Command the gripper open (True) or closed (False) from the next step on."""
         self.gripper_open = bool(open_)
 
-    def joint_positions(self) -> np.ndarray:
-        return self.data.qpos[self._arm_qpos].copy()
+    def joint_positions(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        data = self.data if data is None else data
+        return data.qpos[self._arm_qpos].copy()
 
     def ee_position(self) -> np.ndarray:
         return self.data.site_xpos[self._ee].copy()
@@ -196,8 +197,9 @@ class PandaTaskEnv(gym.Env):
         ee = data.site_xpos[self._ee]
         return float(min(np.linalg.norm(data.site_xpos[s] - ee) for s in self._contact_sites))
 
-    def observation(self) -> np.ndarray:
-        return np.concatenate([self.joint_positions(), self.object_state()])
+    def observation(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """s = (q, s_O) of ``data`` (default: the env's own)."""
+        return np.concatenate([self.joint_positions(data), self.object_state(data)])
 
     def info(self) -> dict[str, Any]:
         return {"ee_to_object": self.ee_to_object(), "warnings": int(self.data.warning.number.sum())}

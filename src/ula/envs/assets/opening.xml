@@ -1,6 +1,6 @@
 <!--
   Opening: a Panda on a table and a drawer cabinet. The drawer slides toward the robot on a slide joint
-  (0 = closed, 0.25 m = fully open). A bar handle stands 5 cm off the drawer front so the hand can hook it.
+  (0 = closed, 0.25 m = fully open). A bar handle stands 8 cm off the drawer front so the hand can hook it.
   The cabinet's placement (x, y, yaw) is set per episode by the environment (see docs/environments.md).
 -->
 <mujoco model="opening">
@@ -39,13 +39,13 @@
               mass="0.1"/>
         <geom name="drawer_back" type="box" size="0.004 0.15 0.035" pos="0.296 0 0.05" material="wood"
               mass="0.1"/>
-        <geom name="handle_bar" type="capsule" fromto="-0.055 -0.07 0.095 -0.055 0.07 0.095" size="0.01"
+        <geom name="handle_bar" type="capsule" fromto="-0.08 -0.07 0.095 -0.08 0.07 0.095" size="0.01"
               rgba="0.25 0.25 0.28 1" mass="0.05"/>
-        <geom name="handle_post_l" type="box" size="0.02 0.008 0.008" pos="-0.036 0.06 0.095"
+        <geom name="handle_post_l" type="box" size="0.032 0.008 0.008" pos="-0.048 0.065 0.095"
               rgba="0.25 0.25 0.28 1" mass="0.02"/>
-        <geom name="handle_post_r" type="box" size="0.02 0.008 0.008" pos="-0.036 -0.06 0.095"
+        <geom name="handle_post_r" type="box" size="0.032 0.008 0.008" pos="-0.048 -0.065 0.095"
               rgba="0.25 0.25 0.28 1" mass="0.02"/>
-        <site name="handle" pos="-0.055 0 0.095" size="0.012" rgba="0 0.8 0 0.4"/>
+        <site name="handle" pos="-0.08 0 0.095" size="0.012" rgba="0 0.8 0 0.4"/>
       </body>
     </body>
   </worldbody>
