@@ -5,6 +5,8 @@
     ula rollout ENV --out DIR [--policy ours|random] ...     dataset + coverage histogram
     ula train ENV --out DIR [--policy ours|random] ...       autoencoder -> DIR/decoders/<policy>.pt
     ula eval ENV --decoder FILE [--placement-seed N] ...     simulated human on unseen placements
+    ula teleop ENV --decoder FILE [--mode end-effector] ... drive the arm with a gamepad (docs/teleop.md)
+    ula study metrics LOG...                                 user-study metrics of teleop session logs
 
 Errors print one line (``ula: error: ...``) and exit with status 2; no traceback.
 """
@@ -41,6 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--decoder", type=Path, required=True, help="decoder file (.pt)")
     p.add_argument("--placement-seed", type=int, default=None, help="seed of the evaluation placements")
     p.add_argument("--placements", type=int, default=None, help="number of placements")
+    from ula.teleop import cli as teleop_cli
+
+    teleop_cli.add_parsers(sub)
     return parser
 
 
@@ -50,6 +55,10 @@ def _dispatch(args: argparse.Namespace) -> int:
     from ula import envs, pipeline
     from ula.config import load_preset
 
+    if args.command in ("teleop", "study"):
+        from ula.teleop import cli as teleop_cli
+
+        return teleop_cli.dispatch(args)
     envs.env_id(args.env)  # unknown env: one clear error before any work
     config = load_preset(args.preset, args.env, args.seed)
     out: Path = args.out

@@ -17,3 +17,15 @@ class ArtifactError(UlaError):
 
 class EnvironmentSpecError(UlaError):
     """An environment name or scene description is unknown or malformed."""
+
+
+class TeleopError(UlaError):
+    """A teleoperation session cannot start or go on (device, viewer, backend)."""
+
+
+class DeviceError(TeleopError):
+    """An input device is missing, unplugged or unusable."""
+
+
+class ViewerError(TeleopError):
+    """A viewer cannot be opened here (no display, no browser support)."""

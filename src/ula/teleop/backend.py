@@ -1,0 +1,140 @@
+"""Robot backends: what the control loop talks to. The simulator is one; a real arm would be another.
+
+A backend reports the robot's state, takes joint-velocity commands (already passed through the safety layer)
+and gripper commands, and lets time pass: the simulator steps its physics for the requested time, a real arm's
+backend would only wait for its own controller. Everything else in ``ula.teleop`` (devices, mappings, the safety
+layer, logs, viewers) is the same for both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ula.envs import PandaTaskEnv, robot
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """A snapshot of the robot and its task.
+
+    Attributes:
+        time: robot clock, s (simulation time for the simulator).
+        q: (7,) joint positions, rad.
+        qd: (7,) measured joint velocities, rad/s.
+        ee: (3,) end-effector (site "ee") position, m, robot base frame.
+        ee_rot: (3, 3) end-effector orientation (columns: its axes in the base frame).
+        jac: (6, 7) end-effector Jacobian (rows: linear m/rad, then angular rad/rad).
+        obs: (n_obs,) the task observation s = (s_R, s_O) a decoder is conditioned on.
+        gripper_open: whether the gripper is commanded open.
+    """
+
+    time: float
+    q: np.ndarray
+    qd: np.ndarray
+    ee: np.ndarray
+    ee_rot: np.ndarray
+    jac: np.ndarray
+    obs: np.ndarray
+    gripper_open: bool
+
+
+class RobotBackend:
+    """Interface of a robot the loop can drive. Subclasses implement every method."""
+
+    #: Identifier of the task (Gymnasium id), checked against decoders.
+    env_id: str = ""
+
+    def state(self) -> RobotState:
+        """The current state."""
+        raise NotImplementedError
+
+    def send(self, qd: np.ndarray) -> None:
+        """Command joint velocities (7,) rad/s, held until the next command; they are already safe."""
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        """Bring the arm to rest now and hold where it is (stop button, watchdog)."""
+        raise NotImplementedError
+
+    def set_gripper(self, open_: bool) -> None:
+        """Command the gripper open (True) or closed (False)."""
+        raise NotImplementedError
+
+    def advance(self, dt: float) -> None:
+        """Let ``dt`` seconds of robot time pass under the current command."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Return the scene to its initial state (a real arm: move home, at the backend's own pace)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Stop the robot and release it."""
+
+
+class SimBackend(RobotBackend):
+    """The MuJoCo simulator of a ula task environment.
+
+    Args:
+        env: the task environment (unwrapped ``PandaTaskEnv``); the backend steps its model and data directly.
+        reset_options: options of ``env.reset`` used at start and on every reset (e.g. ``{"opening": 0.12}``).
+        seed: seed of the first reset (later resets continue the env's random stream).
+    """
+
+    def __init__(self, env: PandaTaskEnv, reset_options: dict[str, Any] | None = None, seed: int | None = 0) -> None:
+        self.env = env
+        self.env_id = env.spec.id if env.spec is not None else type(env).__name__
+        self.layout = env.layout
+        self.model: mujoco.MjModel = env.model
+        self.data: mujoco.MjData = env.data
+        self.reset_options = dict(reset_options or {})
+        self._ee = self.model.site("ee").id
+        self._dofs = np.array([self.model.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
+        self._qadr = np.array([self.model.joint(n).qposadr[0] for n in robot.JOINT_NAMES])
+        self._act = np.array([self.model.actuator(n).actadr[0] for n in robot.JOINT_NAMES])
+        self._jp = np.zeros((3, self.model.nv))
+        self._jr = np.zeros((3, self.model.nv))
+        self._seed = seed
+        self.reset()
+
+    @property
+    def timestep(self) -> float:
+        """Physics timestep, s."""
+        return float(self.model.opt.timestep)
+
+    def state(self) -> RobotState:
+        d = self.data
+        mujoco.mj_jacSite(self.model, d, self._jp, self._jr, self._ee)
+        jac = np.vstack([self._jp[:, self._dofs], self._jr[:, self._dofs]])
+        return RobotState(time=float(d.time), q=self.env.joint_positions(), qd=d.qvel[self._dofs].copy(),
+                          ee=d.site_xpos[self._ee].copy(), ee_rot=d.site_xmat[self._ee].reshape(3, 3).copy(),
+                          jac=jac, obs=self.env.observation(), gripper_open=self.env.gripper_open)
+
+    def send(self, qd: np.ndarray) -> None:
+        self.env.apply_command(qd)
+
+    def stop(self) -> None:
+        # The arm's actuators integrate velocity into a position set-point that leads the joints by about
+        # 0.1 s of motion (overdamped servo); zero velocity alone would let the arm creep on for ~0.3 s.
+        # Pulling the set-point back to the joints brakes at once and holds the current pose.
+        self.data.act[self._act] = self.data.qpos[self._qadr]
+        self.send(np.zeros(robot.N_JOINTS))
+
+    def set_gripper(self, open_: bool) -> None:
+        self.env.set_gripper(open_)
+        self.env.apply_command(self.data.ctrl[self.env.arm_ctrl].copy())
+
+    def advance(self, dt: float) -> None:
+        n = max(1, round(dt / self.timestep))
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
+    def reset(self) -> None:
+        self.env.reset(seed=self._seed, options=self.reset_options or None)
+        self._seed = None
+
+    def close(self) -> None:
+        self.stop()

@@ -1,0 +1,87 @@
+"""The ``ula teleop`` and ``ula study`` subcommands (argument parsing only; the work is in the library).
+
+    ula teleop ENV --decoder FILE [--decoder FILE2] [--device gamepad|keyboard] [--viewer auto|native|web|none]
+    ula teleop ENV --mode end-effector ...
+    ula study metrics LOG [LOG ...] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+
+def add_parsers(sub: Any) -> None:
+    """Add the ``teleop`` and ``study`` subcommands to the ``ula`` parser's subparsers."""
+    p = sub.add_parser("teleop", help="drive the simulated arm with a gamepad through a decoder or the "
+                                      "end-effector baseline (docs/teleop.md)")
+    p.add_argument("env", help="environment name (e.g. opening)")
+    p.add_argument("--decoder", type=Path, action="append", default=[],
+                   help="decoder file (.pt); give two to toggle between latent spaces")
+    p.add_argument("--mode", choices=("latent", "end-effector"), default="latent", help="mapping")
+    p.add_argument("--device", choices=("gamepad", "keyboard"), default="gamepad", help="input device")
+    p.add_argument("--viewer", choices=("auto", "native", "web", "none"), default="auto",
+                   help="auto: native with a display, web (http://localhost:PORT/) without")
+    p.add_argument("--port", type=int, default=0, help="web view port (0: first free from 8080)")
+    p.add_argument("--rate", type=float, default=10.0, help="decision rate, Hz")
+    p.add_argument("--duration", type=float, default=None, help="end after this many seconds")
+    p.add_argument("--deadband", type=float, default=0.1, help="stick deadband (radius, 0..1)")
+    p.add_argument("--scale", type=float, default=1.0, help="stick gain")
+    p.add_argument("--max-joint-speed", type=float, default=1.0, help="joint speed cap, rad/s")
+    p.add_argument("--gamepad-index", type=int, default=0, help="which joystick (SDL index)")
+    p.add_argument("--reset", action="append", default=[], metavar="KEY=VALUE",
+                   help="env reset option, number values (e.g. opening=0.12)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the scene")
+    p.add_argument("--log-dir", type=Path, default=Path("runs/teleop"), help="folder of session logs")
+    p.add_argument("--no-log", action="store_true", help="do not write a session log")
+
+    s = sub.add_parser("study", help="user-study tools: metrics of teleop session logs")
+    ssub = s.add_subparsers(dest="study_command", required=True)
+    m = ssub.add_parser("metrics", help="Total Time, Control Time, Consistency and mode switches of logs")
+    m.add_argument("logs", type=Path, nargs="+", help="session log files (.jsonl)")
+    m.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def dispatch(args: argparse.Namespace) -> int:
+    """Run ``ula teleop`` or ``ula study``; errors are :class:`ula.errors.UlaError` (the CLI prints them)."""
+    if args.command == "study":
+        from ula.teleop.metrics import format_table, metrics_of_logs
+
+        rows = metrics_of_logs(args.logs)
+        print(json.dumps([r.to_dict() for r in rows], indent=2) if args.json else format_table(rows))
+        return 0
+    from ula.errors import ConfigError
+    from ula.teleop.devices import StickConfig
+    from ula.teleop.gamepad import GamepadConfig
+    from ula.teleop.loop import TeleopConfig, timing_summary
+    from ula.teleop.metrics import format_table, metrics_of_logs
+    from ula.teleop.safety import SafetyConfig
+    from ula.teleop.session import SessionConfig, teleop
+
+    options: dict[str, Any] = {}
+    for item in args.reset:
+        key, sep, value = item.partition("=")
+        try:
+            options[key] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not key:
+            raise ConfigError(f"--reset takes KEY=NUMBER (e.g. opening=0.12), got '{item}'")
+    loop = TeleopConfig(control_hz=args.rate, inner_hz=max(50.0, args.rate), duration_s=args.duration,
+                        safety=SafetyConfig(max_joint_speed=args.max_joint_speed))
+    config = SessionConfig(env=args.env, mode=args.mode, decoders=tuple(args.decoder), device=args.device,
+                           viewer=args.viewer, port=args.port, log_dir=None if args.no_log else args.log_dir,
+                           seed=args.seed, reset_options=options, loop=loop,
+                           stick=StickConfig(deadband=args.deadband, scale=args.scale),
+                           gamepad=dataclasses.replace(GamepadConfig(), index=args.gamepad_index))
+    result = teleop(config)
+    timing = timing_summary(result)
+    print(f"teleop: ended ({result.reason}) after {result.steps} steps; late p99 "
+          f"{timing.get('late_p99_ms', 0.0):.1f} ms, decoder+safety {timing.get('compute_mean_pct', 0.0):.1f}% "
+          "of the period")
+    if result.log_path is not None and result.steps:
+        print(format_table(metrics_of_logs([result.log_path])))
+    return 0

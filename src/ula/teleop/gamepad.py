@@ -1,0 +1,218 @@
+"""Gamepad (any SDL joystick, through pygame) and keyboard input devices.
+
+Default layout: a Logitech F310 with its back switch on **X** (XInput), as SDL reports it on Linux:
+
+=============  ==========================  ===========================================
+control        SDL index                   does
+=============  ==========================  ===========================================
+left stick     axes 0 (right +), 1 (down +)  u: the latent input z / end-effector velocity
+A              button 0                    open / close the gripper
+B              button 1                    stop (latching; press again to release)
+RB             button 5                    toggle latent space / end-effector mode
+BACK           button 6                    reset the scene
+START          button 7                    quit the session
+=============  ==========================  ===========================================
+
+Other pads, or the F310 on another OS or in D mode, number their controls differently: every index is a field of
+:class:`GamepadConfig`. Keyboard fallback (:class:`KeyboardDevice`, needs a desktop window): arrows or W/A/S/D
+move the stick to full deflection, Tab or M toggles, G opens/closes the gripper, Space is stop, R resets, Esc or
+Q quits.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ula.errors import DeviceError
+from ula.teleop.devices import Action, InputDevice, InputSample, StickConfig, apply_stick
+
+
+def import_pygame(headless_ok: bool) -> Any:
+    """Import pygame and initialise its display and joystick subsystems.
+
+    Args:
+        headless_ok: without a desktop display, use SDL's dummy video driver (a gamepad needs no window).
+
+    Returns:
+        The pygame module.
+    """
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    # Joystick events must arrive while another window (terminal, browser, MuJoCo viewer) has the focus.
+    os.environ.setdefault("SDL_JOYSTICK_ALLOW_BACKGROUND_EVENTS", "1")
+    if headless_ok and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    try:
+        import pygame
+    except ImportError as exc:
+        raise DeviceError("pygame is not installed; `pip install pygame` (it ships its own SDL2)") from exc
+    try:
+        pygame.display.init()
+        pygame.joystick.init()
+    except pygame.error as exc:
+        raise DeviceError(f"SDL could not start ({exc}); on a machine without a desktop set SDL_VIDEODRIVER=dummy "
+                          "and use a gamepad") from exc
+    return pygame
+
+
+@dataclass(frozen=True)
+class GamepadConfig:
+    """Which gamepad, and which of its controls does what (defaults: Logitech F310, XInput, Linux)."""
+
+    index: int = 0
+    """Joystick to use when several are plugged in (SDL device index)."""
+    name_contains: str = ""
+    """If set, use the first joystick whose name contains this text (case-insensitive) instead of ``index``."""
+    axis_x: int = 0
+    """Axis read as u[0] (right +)."""
+    axis_y: int = 1
+    """Axis read as u[1]; SDL reports down as +, the device flips it so that up is +."""
+    button_gripper: int = 0
+    """A: open / close the gripper."""
+    button_stop: int = 1
+    """B: latching stop."""
+    button_toggle: int = 5
+    """RB: next latent space / end-effector mode."""
+    button_reset: int = 6
+    """BACK: reset the scene."""
+    button_quit: int = 7
+    """START: end the session."""
+    stick: StickConfig = field(default_factory=StickConfig)
+    """Deadband and scaling of the stick."""
+
+    def button_actions(self) -> dict[int, Action]:
+        return {self.button_gripper: Action.GRIPPER, self.button_stop: Action.STOP,
+                self.button_toggle: Action.TOGGLE, self.button_reset: Action.RESET, self.button_quit: Action.QUIT}
+
+
+class GamepadDevice(InputDevice):
+    """Any SDL joystick through pygame. Survives unplugging: it reports ``connected=False`` until a pad is back."""
+
+    name = "gamepad"
+
+    def __init__(self, config: GamepadConfig | None = None) -> None:
+        self.config = config or GamepadConfig()
+        self._pg: Any = None
+        self._joy: Any = None
+        self._buttons = self.config.button_actions()
+
+    def connect(self) -> None:
+        self._pg = import_pygame(headless_ok=True)
+        self._pg.event.pump()
+        self._joy = self._open()
+        if self._joy is None:
+            names = [self._pg.joystick.Joystick(i).get_name() for i in range(self._pg.joystick.get_count())]
+            found = f"found: {', '.join(names)}" if names else "no joystick found"
+            raise DeviceError(f"gamepad {self.config.name_contains or self.config.index} not available ({found}); "
+                              "plug one in, pick another with the device config, or use --device keyboard")
+
+    @property
+    def joystick_name(self) -> str:
+        return self._joy.get_name() if self._joy is not None else ""
+
+    def _open(self) -> Any:
+        pg = self._pg
+        count = pg.joystick.get_count()
+        want = self.config.name_contains.lower()
+        for i in range(count):
+            if want and want in pg.joystick.Joystick(i).get_name().lower():
+                return pg.joystick.Joystick(i)
+        if not want and self.config.index < count:
+            return pg.joystick.Joystick(self.config.index)
+        return None
+
+    def read(self) -> InputSample:
+        pg = self._pg
+        actions: list[Action] = []
+        for ev in pg.event.get():
+            if self._joy is not None and getattr(ev, "instance_id", None) != self._joy.get_instance_id():
+                continue
+            if ev.type == pg.JOYDEVICEREMOVED and self._joy is not None:
+                self._joy = None
+            elif ev.type == pg.JOYBUTTONDOWN and self._joy is not None and ev.button in self._buttons:
+                actions.append(self._buttons[ev.button])
+            elif ev.type == pg.JOYDEVICEADDED and self._joy is None:
+                self._joy = self._open()
+        now = time.monotonic()
+        if self._joy is None:
+            return InputSample(t=now, u=np.zeros(2), raw=np.zeros(2), actions=tuple(actions), connected=False)
+        raw = np.array([self._axis(self.config.axis_x), -self._axis(self.config.axis_y)])
+        return InputSample(t=now, u=apply_stick(raw, self.config.stick), raw=raw, actions=tuple(actions))
+
+    def _axis(self, i: int) -> float:
+        return float(self._joy.get_axis(i)) if i < self._joy.get_numaxes() else 0.0
+
+    def close(self) -> None:
+        self._joy = None
+
+
+@dataclass(frozen=True)
+class KeyboardConfig:
+    """Keyboard fallback settings."""
+
+    window_size: tuple[int, int] = (360, 120)
+    """Size of the small window that takes the key presses, pixels (keys reach only a focused window)."""
+    stick: StickConfig = field(default_factory=StickConfig)
+    """Deadband and scaling of the key-made stick (keys give 0 or full deflection)."""
+
+
+_KEY_AXES = {"up": (1, 1.0), "w": (1, 1.0), "down": (1, -1.0), "s": (1, -1.0),
+             "right": (0, 1.0), "d": (0, 1.0), "left": (0, -1.0), "a": (0, -1.0)}
+_KEY_ACTIONS = {"tab": Action.TOGGLE, "m": Action.TOGGLE, "g": Action.GRIPPER, "space": Action.STOP,
+                "r": Action.RESET, "escape": Action.QUIT, "q": Action.QUIT}
+
+
+class KeyboardDevice(InputDevice):
+    """Keys as a stick, in a small pygame window. Keys held when the window loses the focus are released."""
+
+    name = "keyboard"
+
+    def __init__(self, config: KeyboardConfig | None = None) -> None:
+        self.config = config or KeyboardConfig()
+        self._pg: Any = None
+        self._held: set[str] = set()
+        self._open = False
+
+    def connect(self) -> None:
+        headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        if headless and os.environ.get("SDL_VIDEODRIVER") != "dummy":
+            raise DeviceError("the keyboard device needs a desktop window (no DISPLAY here); use a gamepad, or "
+                              "run on a desktop")
+        self._pg = import_pygame(headless_ok=False)
+        self._pg.display.set_mode(self.config.window_size)
+        self._pg.display.set_caption("ula teleop: arrows/WASD move, Tab mode, G gripper, Space stop, Esc quit")
+        self._held.clear()
+        self._open = True
+
+    def read(self) -> InputSample:
+        pg = self._pg
+        actions: list[Action] = []
+        for ev in pg.event.get():
+            if ev.type == pg.QUIT:
+                self._open = False
+            elif ev.type == pg.WINDOWFOCUSLOST:
+                self._held.clear()
+            elif ev.type in (pg.KEYDOWN, pg.KEYUP):
+                key = pg.key.name(ev.key)
+                if ev.type == pg.KEYUP:
+                    self._held.discard(key)
+                elif key in _KEY_AXES:
+                    self._held.add(key)
+                elif key in _KEY_ACTIONS:
+                    actions.append(_KEY_ACTIONS[key])
+        raw = np.zeros(2)
+        for key in self._held:
+            axis, sign = _KEY_AXES[key]
+            raw[axis] += sign
+        raw = np.clip(raw, -1.0, 1.0)
+        return InputSample(t=time.monotonic(), u=apply_stick(raw, self.config.stick), raw=raw,
+                           actions=tuple(actions), connected=self._open)
+
+    def close(self) -> None:
+        if self._open and self._pg is not None:
+            self._pg.display.quit()
+        self._open = False

@@ -1,0 +1,266 @@
+"""The fixed-rate teleoperation loop: device -> mapping -> safety layer -> robot, in real time.
+
+Timing (defaults): a **decision** every ``1 / control_hz`` = 100 ms reads the device, handles its buttons and
+maps the stick through the decoder (or the end-effector controller) to a target joint velocity. The period is
+split into ``inner_hz / control_hz`` = 5 **inner steps** of 20 ms; each re-reads the device for the stop button
+and disconnection (so a stop acts within 20 ms, not 100), passes the target through the safety layer with the
+latest state (the acceleration limit ramps toward it), sends the command, advances the robot by 20 ms (the
+simulator runs its own physics substeps, 10 x 2 ms) and offers a frame to the viewer. Deadlines are absolute
+(``t0 + k * period``), so lateness never accumulates; a step later than a whole period re-anchors the schedule
+and counts as an overrun.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ula.envs import robot
+from ula.errors import ConfigError
+from ula.teleop.backend import RobotBackend
+from ula.teleop.devices import Action, InputDevice
+from ula.teleop.mappings import Mapping
+from ula.teleop.safety import SafetyConfig, SafetyLayer, Watchdog
+from ula.teleop.session_log import SessionLog
+from ula.teleop.viewers import Overlay, Viewer
+
+
+@dataclass(frozen=True)
+class TeleopConfig:
+    """Settings of the control loop."""
+
+    control_hz: float = 10.0
+    """Decision rate: device read, mapping (decoder), Hz. Decoders are trained at the env's 10 Hz."""
+    inner_hz: float = 50.0
+    """Rate of stop/disconnect checks, safety-filtered commands, robot time steps and viewer frames, Hz
+    (rounded to a whole multiple of ``control_hz``)."""
+    duration_s: float | None = None
+    """End the session after this long, s (None: until quit)."""
+    max_steps: int | None = None
+    """End the session after this many decisions (None: no limit)."""
+    realtime: bool = True
+    """Pace the loop to the wall clock; False runs as fast as it can (replays, batch checks)."""
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    """Limits of the safety layer and the watchdog timeout."""
+
+    def __post_init__(self) -> None:
+        if not (self.control_hz > 0 and self.inner_hz >= self.control_hz):
+            raise ConfigError(f"need control_hz > 0 and inner_hz >= control_hz, got {self.control_hz}, "
+                              f"{self.inner_hz}")
+
+    @property
+    def period(self) -> float:
+        """Decision period, s."""
+        return 1.0 / self.control_hz
+
+    @property
+    def n_inner(self) -> int:
+        """Inner steps per decision."""
+        return max(1, round(self.inner_hz / self.control_hz))
+
+
+@dataclass
+class SessionResult:
+    """What a session did.
+
+    Attributes:
+        reason: why it ended ("quit", "duration", "max_steps", "viewer closed", "interrupted").
+        steps: decisions made.
+        log_path: the session log (None if not logged).
+        late: (steps,) how late each decision started against its deadline, s.
+        compute: (steps,) time spent in the mapping and the safety layer per decision (all inner steps), s.
+        period: decision period, s.
+        overruns: decisions later than a whole period (the schedule was re-anchored).
+        frames: viewer frames shown; dropped: frames skipped to keep the rate.
+    """
+
+    reason: str
+    steps: int
+    log_path: Path | None
+    late: np.ndarray
+    compute: np.ndarray
+    period: float
+    overruns: int = 0
+    frames: int = 0
+    dropped: int = 0
+
+
+TickHook = Callable[[int, int], None]
+
+
+def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, viewer: Viewer | None = None,
+                config: TeleopConfig | None = None, log: SessionLog | None = None,
+                on_tick: TickHook | None = None) -> SessionResult:
+    """Run one teleoperation session until quit, the duration or step limit, or Ctrl-C.
+
+    Args:
+        backend: the robot (simulated or real); left at rest when the session ends.
+        device: a connected input device (the caller connects and closes it).
+        mapping: latent actions or the end-effector baseline.
+        viewer: an opened viewer, or None.
+        config: loop settings.
+        log: session log to append to (closed with its end record here).
+        on_tick: called as ``on_tick(k, j)`` before every device read (decision k, inner step j); scripts and
+            tests use it to act on the device at exact points of the schedule.
+
+    Returns:
+        The session's result and timing figures.
+    """
+    cfg = config or TeleopConfig()
+    viewer = viewer or Viewer()
+    period, n_inner = cfg.period, cfg.n_inner
+    inner_dt = period / n_inner
+    safety = SafetyLayer(cfg.safety)
+    watchdog = Watchdog(cfg.safety.watchdog_timeout_s)
+    gripper = backend.state().gripper_open
+    stopped = False
+    resting = False
+    pending: list[Action] = []
+    late: list[float] = []
+    compute: list[float] = []
+    overruns = 0
+    reason = "quit"
+    t0 = time.monotonic()
+    k = 0
+    try:
+        while True:
+            if cfg.max_steps is not None and k >= cfg.max_steps:
+                reason = "max_steps"
+                break
+            deadline = t0 + k * period
+            if cfg.duration_s is not None and deadline - t0 >= cfg.duration_s - 1e-9:
+                reason = "duration"
+                break
+            if not viewer.is_running():
+                reason = "viewer closed"
+                break
+            lateness = _wait_until(deadline) if cfg.realtime else 0.0
+            if lateness > period:
+                overruns += 1
+                t0 += lateness
+                deadline += lateness
+            if on_tick is not None:
+                on_tick(k, 0)
+            sample = device.read()
+            actions = pending + list(sample.actions)
+            pending = []
+            quit_now = False
+            for action in actions:
+                if action is Action.QUIT:
+                    quit_now = True
+                elif action is Action.STOP:
+                    stopped = not stopped
+                    watchdog.disarm("stop released: let go of the stick")
+                elif action is Action.TOGGLE:
+                    mapping.toggle()
+                elif action is Action.GRIPPER:
+                    gripper = not gripper
+                    backend.set_gripper(gripper)
+                elif action is Action.RESET:
+                    backend.reset()
+                    backend.set_gripper(gripper)
+                    safety.stop()
+                    watchdog.disarm("reset: let go of the stick")
+            if quit_now:
+                reason = "quit"
+                break
+            state = backend.state()
+            c0 = time.perf_counter()
+            allowed = watchdog.allows(sample, time.monotonic()) and not stopped
+            u_used = mapping.input_of(sample.u)
+            qd_cmd = mapping.command(sample.u, state) if allowed else np.zeros(robot.N_JOINTS)
+            if allowed:
+                qd, limits = safety.filter(qd_cmd, state.q, state.ee, state.jac[:3], inner_dt)
+            else:
+                qd, limits = safety.stop(), ("stop",)
+            spent = time.perf_counter() - c0
+            resting = _command(backend, qd, allowed, resting)
+            overlay = Overlay(mapping.kind, mapping.mode_name, tuple(float(x) for x in u_used), gripper,
+                              deadline - t0, stopped, "" if allowed or stopped else watchdog.reason)
+            if log is not None:
+                log.step(k=k, t=deadline - t0 + lateness, sim_time=state.time, stick=sample.raw, u=u_used,
+                         mode=mapping.mode_name, toggles=[a.value for a in actions], gripper=_grip(gripper),
+                         stopped=stopped, watchdog="" if allowed or stopped else watchdog.reason, q=state.q,
+                         qd_cmd=qd_cmd, qd_sent=qd, limits=list(limits), ee=state.ee, obs=state.obs, late=lateness)
+            for j in range(n_inner):
+                if j > 0:
+                    if on_tick is not None:
+                        on_tick(k, j)
+                    inner = device.read()
+                    for action in inner.actions:
+                        if action is Action.STOP:
+                            stopped = not stopped
+                            watchdog.disarm("stop released: let go of the stick")
+                        else:
+                            pending.append(action)
+                    c0 = time.perf_counter()
+                    if allowed and not stopped and watchdog.allows(inner, time.monotonic()):
+                        st = backend.state()
+                        qd, _ = safety.filter(qd_cmd, st.q, st.ee, st.jac[:3], inner_dt)
+                    else:
+                        allowed = False
+                        qd = safety.stop()
+                    spent += time.perf_counter() - c0
+                    resting = _command(backend, qd, allowed, resting)
+                backend.advance(inner_dt)
+                viewer.publish(overlay if j == 0 else _replace_time(overlay, deadline - t0 + j * inner_dt))
+                if cfg.realtime and j < n_inner - 1:
+                    _wait_until(deadline + (j + 1) * inner_dt)
+            late.append(lateness)
+            compute.append(spent)
+            k += 1
+    except KeyboardInterrupt:
+        reason = "interrupted"
+    finally:
+        safety.stop()
+        backend.stop()
+        if log is not None:
+            log.end(reason, time.monotonic() - t0)
+    return SessionResult(reason=reason, steps=k, log_path=log.path if log is not None else None,
+                         late=np.array(late), compute=np.array(compute), period=period, overruns=overruns,
+                         frames=viewer.frames, dropped=viewer.dropped)
+
+
+def _command(backend: RobotBackend, qd: np.ndarray, allowed: bool, resting: bool) -> bool:
+    """Send a command; on the step motion becomes blocked, brake the arm to rest. Returns whether it rests."""
+    if allowed:
+        backend.send(qd)
+        return False
+    if not resting:
+        backend.stop()
+    else:
+        backend.send(qd)
+    return True
+
+
+def _wait_until(deadline: float) -> float:
+    """Sleep until ``deadline`` (monotonic clock); return how late we are after waking, s (>= 0)."""
+    now = time.monotonic()
+    if deadline > now:
+        time.sleep(deadline - now)
+        now = time.monotonic()
+    return max(0.0, now - deadline)
+
+
+def _grip(open_: bool) -> str:
+    return "open" if open_ else "closed"
+
+
+def _replace_time(overlay: Overlay, elapsed: float) -> Overlay:
+    return dataclasses.replace(overlay, elapsed=elapsed)
+
+
+def timing_summary(result: SessionResult) -> dict[str, float]:
+    """Jitter and compute share of a session: p50/p99/max lateness (ms) and mean/p99 compute share (%)."""
+    if result.steps == 0:
+        return {}
+    late_ms = result.late * 1e3
+    share = result.compute / result.period * 100.0
+    return {"late_p50_ms": float(np.percentile(late_ms, 50)), "late_p99_ms": float(np.percentile(late_ms, 99)),
+            "late_max_ms": float(late_ms.max()), "compute_mean_pct": float(share.mean()),
+            "compute_p99_pct": float(np.percentile(share, 99)), "overruns": float(result.overruns)}

@@ -1,0 +1,145 @@
+"""One call that sets up and runs a whole session: env, backend, device, mapping, viewer and log.
+
+``teleop(SessionConfig(env="opening", decoders=(Path("ours.pt"),)))`` is what ``ula teleop`` runs.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ula import envs
+from ula.errors import ConfigError
+from ula.latent import Decoder
+from ula.teleop.backend import SimBackend
+from ula.teleop.devices import InputDevice, StickConfig
+from ula.teleop.ee_control import EEConfig, EndEffectorMapping
+from ula.teleop.gamepad import GamepadConfig, GamepadDevice, KeyboardConfig, KeyboardDevice
+from ula.teleop.loop import SessionResult, TeleopConfig, run_session
+from ula.teleop.mappings import LatentMapping, Mapping
+from ula.teleop.session_log import SessionLog, session_path
+from ula.teleop.viewers import Viewer, make_viewer
+
+MODES = ("latent", "end-effector")
+DEVICES = ("gamepad", "keyboard")
+VIEWERS = ("auto", "native", "web", "none")
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """Everything a session needs."""
+
+    env: str = "opening"
+    """Task name or Gymnasium id."""
+    mode: str = "latent"
+    """"latent" (learned decoders) or "end-effector" (the baseline)."""
+    decoders: tuple[Path, ...] = ()
+    """Decoder files for latent mode; the toggle button steps through them."""
+    device: str = "gamepad"
+    """"gamepad" (any SDL joystick) or "keyboard" (needs a desktop window)."""
+    viewer: str = "auto"
+    """"native" (MuJoCo desktop viewer), "web" (browser page on 127.0.0.1), "none", or "auto" (native with a
+    display, web without)."""
+    port: int = 0
+    """Port of the web view, 0 = first free from 8080."""
+    viewer_fps: float = 30.0
+    """Most viewer frames per second."""
+    log_dir: Path | None = Path("runs/teleop")
+    """Folder of the session logs (None: no log)."""
+    seed: int = 0
+    """Seed of the scene's first reset (placement, initial state)."""
+    reset_options: dict[str, Any] = field(default_factory=dict)
+    """Options of the env's reset (Opening: ``opening`` m, ``q``, ``placement``)."""
+    loop: TeleopConfig = field(default_factory=TeleopConfig)
+    """Control loop and safety settings."""
+    stick: StickConfig = field(default_factory=StickConfig)
+    """Deadband and scaling of the stick."""
+    gamepad: GamepadConfig = field(default_factory=GamepadConfig)
+    """Which gamepad and its button layout (its ``stick`` field is replaced by ``stick`` above)."""
+    ee: EEConfig = field(default_factory=EEConfig)
+    """End-effector baseline speeds and damping."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"unknown mode '{self.mode}'; choose {' or '.join(MODES)}")
+        if self.device not in DEVICES:
+            raise ConfigError(f"unknown device '{self.device}'; choose {' or '.join(DEVICES)}")
+        if self.viewer not in VIEWERS:
+            raise ConfigError(f"unknown viewer '{self.viewer}'; choose one of {', '.join(VIEWERS)}")
+        if self.mode == "latent" and not self.decoders:
+            raise ConfigError("latent mode needs a decoder: --decoder FILE (train one with `ula train`), or use "
+                              "--mode end-effector")
+
+
+def make_device(config: SessionConfig) -> InputDevice:
+    """The input device a session config names (not yet connected)."""
+    if config.device == "keyboard":
+        return KeyboardDevice(KeyboardConfig(stick=config.stick))
+    from dataclasses import replace
+
+    return GamepadDevice(replace(config.gamepad, stick=config.stick))
+
+
+def make_mapping(config: SessionConfig, backend: SimBackend) -> Mapping:
+    """Latent actions from the decoder files, or the end-effector baseline."""
+    if config.mode == "end-effector":
+        return EndEffectorMapping(config.ee)
+    decoders = [Decoder.load(p, backend.env_id, backend.layout) for p in config.decoders]
+    return LatentMapping(decoders, backend.env_id, backend.layout, names=[Path(p).stem for p in config.decoders])
+
+
+def resolve_viewer(kind: str) -> str:
+    """"auto" -> "native" with a desktop display, "web" without."""
+    if kind != "auto":
+        return kind
+    return "native" if (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) else "web"
+
+
+def teleop(config: SessionConfig, announce=print) -> SessionResult:
+    """Run one teleoperation session in the simulator.
+
+    Args:
+        config: the session's settings.
+        announce: where to say what was started (URL of the web view, log file, layout); ``print`` by default.
+
+    Returns:
+        The session's result (reason it ended, steps, log path, timing).
+    """
+    env_id = envs.env_id(config.env)
+    env = envs.make(env_id, control_hz=config.loop.control_hz,
+                    max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
+    backend = SimBackend(env, config.reset_options, seed=config.seed)
+    mapping = make_mapping(config, backend)
+    device = make_device(config)
+    viewer: Viewer = make_viewer(resolve_viewer(config.viewer), fps=config.viewer_fps, port=config.port)
+    log = None
+    try:
+        device.connect()
+        viewer.open(backend.model, backend.data)
+        if getattr(viewer, "url", None):
+            announce(f"teleop: browser view at {viewer.url} (127.0.0.1 only)")
+        if config.log_dir is not None:
+            path = session_path(config.log_dir, config.env.lower().replace("/", "-"), mapping.kind)
+            log = SessionLog(path, _header(config, env_id, mapping, device))
+            announce(f"teleop: logging to {path}")
+        announce(f"teleop: {env_id}, {mapping.kind} ({', '.join(mapping.modes)}), {device.name}; "
+                 "stick moves, RB toggles, A gripper, B stop, BACK reset, START quits")
+        return run_session(backend, device, mapping, viewer, config.loop, log)
+    finally:
+        if log is not None:
+            log.close()
+        viewer.close()
+        device.close()
+        backend.close()
+        env.close()
+
+
+def _header(config: SessionConfig, env_id: str, mapping: Mapping, device: InputDevice) -> dict[str, Any]:
+    return {"env_id": env_id, "mapping": mapping.kind, "modes": list(mapping.modes),
+            "decoders": [str(p) for p in config.decoders], "device": device.name,
+            "joystick": getattr(device, "joystick_name", ""), "control_hz": config.loop.control_hz,
+            "inner_hz": config.loop.inner_hz, "deadband": config.stick.deadband, "seed": config.seed,
+            "reset_options": {k: v for k, v in config.reset_options.items()},
+            "safety": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config.loop.safety).items()}}

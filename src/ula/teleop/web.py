@@ -1,0 +1,155 @@
+"""A browser view of the session, served on 127.0.0.1 only, built on MuJoCo's web viewer.
+
+``mujoco.studio`` (mujoco >= 4) serves a WebAssembly viewer over HTTP and websockets. As shipped it binds all
+interfaces ('::') and its ``ViewerConfig`` has no host option, so anyone on the network could watch (and take
+control of) the session. :class:`LoopbackWebViewer` pins the bound host to 127.0.0.1; :class:`WebView` launches
+it on a viewer thread, streams the loop's state to it (latest wins, so a slow browser never slows the loop) and
+draws the overlay with ImGui. Open the printed ``http://localhost:PORT/`` in a browser on the same machine (for
+another machine, tunnel the port over SSH: ``ssh -L PORT:localhost:PORT host``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from typing import Any
+
+import mujoco
+
+from ula.errors import ViewerError
+from ula.teleop.viewers import Overlay, Viewer
+
+LOOPBACK = "127.0.0.1"
+
+
+def _studio() -> Any:
+    try:
+        from mujoco.studio import launch_thread, messages, plugin, viewer_protocol, web_viewer
+    except ImportError as exc:
+        raise ViewerError(f"this mujoco ({mujoco.__version__}) has no web viewer (mujoco.studio, mujoco >= 4); "
+                          "use --viewer native or none") from exc
+    return launch_thread, messages, plugin, viewer_protocol, web_viewer
+
+
+_launch_thread, _messages, _plugin, _viewer_protocol, _web_viewer = _studio()
+from mujoco.studio.dear_imgui import dear_imgui as imgui
+
+
+class LoopbackWebViewer(_web_viewer.WebViewer):
+    """MuJoCo's web viewer, bound to 127.0.0.1 only.
+
+    The base class sets ``self._host = '::'`` and binds its socket to it inside ``__init__``; this property
+    ignores that assignment, so the bind (and the printed URL banner) use the loopback address.
+    """
+
+    @property
+    def _host(self) -> str:
+        return LOOPBACK
+
+    @_host.setter
+    def _host(self, value: str) -> None:
+        pass  # the base class's '::' never reaches the socket
+
+    @property
+    def bound_address(self) -> tuple[str, int]:
+        """(host, port) the HTTP/websocket server listens on."""
+        return self._http_sock.getsockname()[:2]
+
+
+@dataclasses.dataclass(frozen=True)
+class OverlaySnapshot(_messages.Snapshot):
+    """The overlay's content, sent from the loop to the viewer thread (latest wins)."""
+
+    overlay: Overlay = dataclasses.field(default_factory=Overlay)
+
+
+class _OverlayPlugin(_plugin.ViewerPlugin):
+    """Viewer-side: draws the overlay window and frames the camera on the arm."""
+
+    def __init__(self, ready: threading.Event) -> None:
+        self._ready = ready
+        self.overlay = Overlay()
+        self.address: tuple[str, int] | None = None
+
+    @_messages.handler
+    def on_init(self, event: _viewer_protocol.ViewerInitEvent) -> None:
+        self.address = event.viewer.bound_address
+        self._ready.set()
+
+    @_messages.handler
+    def on_model(self, event: _messages.PostModelEvent) -> None:
+        cam = self.viewer.camera
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = (0.45, 0.0, 0.15)
+        cam.distance, cam.azimuth, cam.elevation = 1.7, 60.0, -25.0
+
+    @_messages.handler
+    def on_overlay(self, snapshot: OverlaySnapshot) -> None:
+        self.overlay = snapshot.overlay
+
+    @_messages.handler
+    def on_gui(self, event: _messages.BuildGuiEvent) -> None:
+        imgui.SetNextWindowPos(imgui.Vec2(12, 12))
+        imgui.SetNextWindowBgAlpha(0.65)
+        flags = (int(imgui.WindowFlags.NoDecoration) | int(imgui.WindowFlags.AlwaysAutoResize)
+                 | int(imgui.WindowFlags.NoInputs) | int(imgui.WindowFlags.NoSavedSettings))
+        imgui.Begin("ula teleop", None, flags)
+        for key, value in self.overlay.lines():
+            imgui.Text(f"{key:<8}{value}")
+        imgui.End()
+
+
+class WebView(Viewer):
+    """Browser view on ``http://localhost:PORT/`` (127.0.0.1 only).
+
+    Args:
+        fps: most state updates per second sent to the browser.
+        port: TCP port, 0 = the first free one from 8080.
+        title: page title.
+    """
+
+    name = "web"
+
+    def __init__(self, fps: float = 30.0, port: int = 0, title: str = "ula teleop") -> None:
+        super().__init__(fps)
+        self.port = port
+        self.title = title
+        self._handle: Any = None
+        self._plugin: _OverlayPlugin | None = None
+
+    def open(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        super().open(model, data)
+        ready = threading.Event()
+        self._plugin = _OverlayPlugin(ready)
+        config = _viewer_protocol.ViewerConfig(title=self.title, gfx="web", http_port=self.port)
+
+        def target(endpoint: Any) -> None:
+            _viewer_protocol.run_viewer_loop(LoopbackWebViewer(config, endpoint, plugins=[self._plugin]))
+
+        self._handle = _launch_thread.launch_thread(target)
+        if not ready.wait(20.0) or self._plugin.address is None:
+            self.close()
+            raise ViewerError(f"the web viewer did not start (port {self.port or '8080+'} taken?)")
+        self._handle.sync(model, data)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """(host, port) the page is served on."""
+        assert self._plugin is not None and self._plugin.address is not None
+        return self._plugin.address
+
+    @property
+    def url(self) -> str:
+        return f"http://localhost:{self.address[1]}/"
+
+    def _show(self, overlay: Overlay) -> None:
+        self._handle.send_to_viewer(OverlaySnapshot(overlay=overlay))
+        self._handle.sync(self.model, self.data)
+
+    def is_running(self) -> bool:
+        return self._handle is not None and self._handle.is_running()
+
+    def close(self) -> None:
+        if self._handle is not None:
+            handle, self._handle = self._handle, None
+            handle.close()

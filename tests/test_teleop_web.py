@@ -1,0 +1,186 @@
+"""The browser view: bound to 127.0.0.1 only, and (with Chromium installed) it shows the scene and follows the arm."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco.studio")
+
+from ula import envs
+from ula.teleop.backend import SimBackend
+from ula.teleop.devices import Action, InputDevice, InputSample
+from ula.teleop.ee_control import EndEffectorMapping
+from ula.teleop.loop import TeleopConfig, run_session
+from ula.teleop.web import WebView
+
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                  "--disable-background-networking", "--disable-component-update", "--no-first-run"]
+
+
+def _listening_hosts(port: int) -> set[str]:
+    """Local addresses of the sockets listening on ``port`` (from /proc/net/tcp and tcp6)."""
+    hosts = set()
+    for name, width in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
+        try:
+            with open(name) as f:
+                lines = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, p = local.split(":")
+            if state == "0A" and int(p, 16) == port:
+                hosts.add(addr)
+    return hosts
+
+
+@pytest.fixture
+def web_session():
+    backend = SimBackend(envs.make("opening").unwrapped, {"placement": {"x": 0.66, "y": 0.0, "yaw": 0.0}}, seed=0)
+    view = WebView(fps=20)
+    view.open(backend.model, backend.data)
+    yield backend, view
+    view.close()
+
+
+def test_web_view_binds_loopback_only(web_session):
+    _, view = web_session
+    host, port = view.address
+    assert host == "127.0.0.1"
+    assert _listening_hosts(port) == {"0100007F"}  # 127.0.0.1, and no '::' or 0.0.0.0 socket
+    page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10).read()
+    assert b"<html" in page.lower()
+    with socket.create_connection(("127.0.0.1", port), timeout=5):
+        pass
+
+
+class _Chromium:
+    """Headless Chromium driven over its remote-debugging port (Chrome DevTools Protocol)."""
+
+    def __init__(self, exe: str, url: str) -> None:
+        from websockets.sync.client import connect
+
+        self._dir = tempfile.mkdtemp(prefix="ula-chromium-")
+        self.proc = subprocess.Popen([exe, *CHROMIUM_FLAGS, "--remote-debugging-port=0", f"--user-data-dir={self._dir}",
+                                      "--window-size=960,640", url],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            self._attach(connect)
+        except BaseException:
+            self.close()
+            raise
+
+    def _attach(self, connect) -> None:
+        self.ws = None
+        port_file = os.path.join(self._dir, "DevToolsActivePort")
+        deadline = time.monotonic() + 30
+        while not (os.path.exists(port_file) and Path(port_file).read_text().strip()):
+            if time.monotonic() > deadline:
+                raise RuntimeError("chromium did not start")
+            time.sleep(0.1)
+        port = int(Path(port_file).read_text().split()[0])
+        pages = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10))
+        page = next(p for p in pages if p.get("type") == "page")
+        self.ws = connect(page["webSocketDebuggerUrl"], max_size=64 * 2**20)
+        self._id = 0
+
+    def call(self, method: str, **params):
+        self._id += 1
+        self.ws.send(json.dumps({"id": self._id, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self.ws.recv(timeout=30))
+            if msg.get("id") == self._id:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+
+    def screenshot(self) -> np.ndarray:
+        from PIL import Image
+
+        data = base64.b64decode(self.call("Page.captureScreenshot", format="png", captureBeyondViewport=False)["data"])
+        return np.asarray(Image.open(io.BytesIO(data)).convert("RGB")).astype(np.int16)
+
+    def close(self) -> None:
+        if getattr(self, "ws", None) is not None:
+            self.ws.close()
+        self.proc.terminate()
+        self.proc.wait(10)
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+class _GatedStick(InputDevice):
+    """Stick released until ``go`` is set, then pulled toward the person; quits when ``stop`` is set."""
+
+    name = "gated"
+
+    def __init__(self) -> None:
+        self.go, self.stop = threading.Event(), threading.Event()
+
+    def connect(self) -> None:
+        pass
+
+    def read(self) -> InputSample:
+        u = np.array([0.0, -1.0]) if self.go.is_set() else np.zeros(2)
+        return InputSample(time.monotonic(), u, u, (Action.QUIT,) if self.stop.is_set() else ())
+
+
+def _scene_drawn(img: np.ndarray) -> bool:
+    h, w, _ = img.shape
+    return float((img[int(0.15 * h):int(0.85 * h), int(0.25 * w):int(0.9 * w)].sum(axis=-1) > 150).mean()) > 0.3
+
+
+@pytest.mark.slow  # ~13 s: Chromium start, WebAssembly load, a 1.5 s motion
+def test_browser_shows_the_scene_and_follows_the_arm(web_session):
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("chromium is not installed (Debian: apt-get install -y chromium)")
+    backend, view = web_session
+    device = _GatedStick()
+    worker = threading.Thread(target=run_session, daemon=True,
+                              args=(backend, device, EndEffectorMapping(), view, TeleopConfig(duration_s=60)))
+    worker.start()
+    chrome = _Chromium(exe, view.url)  # opened on the page itself: navigating would swap the page's process
+    try:
+        deadline = time.monotonic() + 45
+        before = chrome.screenshot()
+        while not _scene_drawn(before) and time.monotonic() < deadline:  # page load + WebAssembly start
+            time.sleep(0.5)
+            before = chrome.screenshot()
+        assert _scene_drawn(before), "the page never showed the scene"
+        canvases = chrome.call("Runtime.evaluate", expression="document.querySelectorAll('canvas').length")
+        assert canvases["result"]["value"] >= 1
+        x0 = backend.state().ee[0]
+        device.go.set()
+        while backend.state().ee[0] > x0 - 0.12 and time.monotonic() < deadline + 10:
+            time.sleep(0.1)
+        assert backend.state().ee[0] < x0 - 0.1  # the arm did move
+        time.sleep(1.0)  # let the browser catch up
+        after = chrome.screenshot()
+    finally:
+        device.stop.set()
+        chrome.close()
+        worker.join(10)
+    h, w, _ = before.shape
+    scene = (slice(int(0.15 * h), int(0.85 * h)), slice(int(0.25 * w), int(0.9 * w)))  # the overlay is top-left
+    assert len(np.unique(before[scene].reshape(-1, 3) // 16, axis=0)) > 20  # a shaded scene, not a flat fill
+    # The picture follows the arm: many pixels of the scene changed between before and after the motion.
+    changed = np.abs(after[scene] - before[scene]).sum(axis=-1) > 60
+    assert changed.mean() > 0.005, changed.mean()
