@@ -39,7 +39,7 @@ class RunConfig:
 def _default() -> RunConfig:
     return RunConfig(
         pretrain=PretrainConfig(total_steps=50_000, checkpoint_every=5_000, sac=SACConfig(target_entropy=-3.5)),
-        rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5),
+        rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
         eval=EvalConfig(n_placements=10),
     )
@@ -52,7 +52,7 @@ def _quick() -> RunConfig:
                                 sac=SACConfig(learning_starts=200, batch_size=64, hidden=(32, 32))),
         rollout=RolloutConfig(n_pairs=400, n_snapshots=2),
         latent=LatentConfig(epochs=5, hidden=(16, 16)),
-        eval=EvalConfig(n_placements=1, human=HumanConfig(grid=5, horizon=1)),
+        eval=EvalConfig(n_placements=1, human=HumanConfig(grid=5, horizon=1, replan_every=1)),
     )
 
 

@@ -43,7 +43,8 @@ class RolloutConfig:
     """Roll out the last this-many pre-training snapshots (equal shares): one frozen policy collapses to one
     behaviour, the policy during training does not."""
     deterministic: bool = False
-    """Take SAC's mean action instead of sampling."""
+    """Take SAC's mean action instead of sampling (the default preset does: the spread between snapshots is
+    the diversity that matters, sampling noise only blurs the 1-D embedding)."""
     seed: int = 0
     """Seed of placements, initial states and action sampling."""
 

@@ -39,12 +39,14 @@ class HumanConfig:
 
     grid: int = 11
     """Candidate values per latent dimension (odd, so z = 0 is one of them)."""
-    horizon: int = 4
-    """Control steps each candidate is held for in the look-ahead (0.4 s at 10 Hz)."""
+    horizon: int = 8
+    """Control steps each candidate is held for in the look-ahead (0.8 s at 10 Hz)."""
     robot_weight: float = 0.1
     """Weight of the squared end-effector-to-object distance in J."""
     tolerance: float = 1e-5
     """Least decrease of J (m^2) worth pushing the stick for; otherwise z = 0."""
+    replan_every: int = 2
+    """Control steps between decisions; z is held in between (0.2 s, a person's reaction time)."""
     threads: int = 2
     """Threads of ``mujoco.rollout``."""
     rest_tolerance: float = 1e-6
@@ -55,6 +57,8 @@ class HumanConfig:
             raise ConfigError(f"human.grid must be odd and >= 3 (z = 0 must be a choice), got {self.grid}")
         if self.horizon < 1:
             raise ConfigError(f"human.horizon must be >= 1, got {self.horizon}")
+        if self.replan_every < 1:
+            raise ConfigError(f"human.replan_every must be >= 1, got {self.replan_every}")
 
 
 def latent_grid(grid: int, latent_dim: int) -> np.ndarray:
@@ -119,7 +123,7 @@ class SimulatedHuman:
 
     def reset(self) -> None:
         """Forget the previous decision (call at the start of an episode)."""
-        self._rest: tuple[np.ndarray, float] | None = None
+        self._rest: tuple[np.ndarray, np.ndarray, float] | None = None
 
     def decide(self, goal: np.ndarray) -> tuple[np.ndarray, float]:
         """Pick z for the current state; returns (z, J of the chosen z).
@@ -130,13 +134,14 @@ class SimulatedHuman:
         """
         obs = self.env.observation()
         rest = getattr(self, "_rest", None)
-        if rest is not None and np.max(np.abs(obs - rest[0])) <= self.config.rest_tolerance:
-            return self.candidates[0], rest[1]
+        if (rest is not None and np.array_equal(goal, rest[1])
+                and np.max(np.abs(obs - rest[0])) <= self.config.rest_tolerance):
+            return self.candidates[0], rest[2]
         costs = self.lookahead(goal)
         best = int(np.argmin(costs))
         if costs[0] - costs[best] <= self.config.tolerance:  # candidates[0] is z = 0
             best = 0
-        self._rest = (obs, float(costs[0])) if best == 0 else None
+        self._rest = (obs, np.array(goal, copy=True), float(costs[0])) if best == 0 else None
         return self.candidates[best], float(costs[best])
 
 
@@ -157,7 +162,8 @@ def run_episode(env: Any, human: SimulatedHuman, goal: np.ndarray, options: dict
     inputs = []
     done = False
     while not done:
-        z, _ = human.decide(goal)
+        if len(inputs) % human.config.replan_every == 0:
+            z, _ = human.decide(goal)
         action = human.decoder(z[None], obs)[0]
         obs, _, terminated, truncated, _ = env.step(action)
         trajectory.append(obs[err].copy())

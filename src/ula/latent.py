@@ -19,7 +19,7 @@ from torch import nn
 
 import ula
 from ula.data import Dataset
-from ula.envs import StateLayout
+from ula.envs import StateLayout, robot
 from ula.errors import ArtifactError, ConfigError
 
 FORMAT = "ula-decoder"
@@ -88,7 +88,9 @@ class Autoencoder(nn.Module):
 class Decoder:
     """The teleoperation mapping a = phi(z, s), with everything needed to use it safely.
 
-    Call it with z (B, d) in [-1, 1] and states (B, n_obs); it returns joint velocities (B, 7) in rad/s:
+    Call it with joystick input z (B, d) in [-1, 1] and states (B, n_obs); it returns joint velocities (B, 7) in
+    rad/s. The stick's range is mapped onto the range the encoder actually uses (1st to 99th percentile of the
+    training latents, per dimension), so full deflection reaches the dataset's extreme motions. Then:
     non-finite z or states give zero, z is clipped to [-1, 1], ||z|| <= deadband gives exactly zero, and the
     output is clipped to the joint-speed limit stored in the file (never above the Panda's limits).
     """
@@ -100,11 +102,13 @@ class Decoder:
         self.layout = StateLayout.from_dict(meta["layout"])
         self.latent_dim: int = int(meta["latent_dim"])
         self.deadband: float = float(meta["deadband"])
-        self.qd_limit = np.asarray(meta["qd_limit"], dtype=np.float64)
+        self.qd_limit = np.minimum(np.asarray(meta["qd_limit"], dtype=np.float64), robot.QD_MAX)
         self._s_mean = torch.as_tensor(meta["s_mean"], dtype=torch.float32)
         self._s_std = torch.as_tensor(meta["s_std"], dtype=torch.float32)
         self._a_mean = np.asarray(meta["a_mean"])
         self._a_std = np.asarray(meta["a_std"])
+        self._z_center = np.asarray(meta.get("z_center", np.zeros(self.latent_dim)))
+        self._z_half = np.asarray(meta.get("z_half_range", np.ones(self.latent_dim)))
 
     def __call__(self, z: np.ndarray, states: np.ndarray) -> np.ndarray:
         z = np.atleast_2d(np.asarray(z, dtype=np.float64))
@@ -116,9 +120,10 @@ class Decoder:
             states = np.repeat(states, len(z), axis=0)
         bad = ~(np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(states), axis=1))
         z = np.clip(np.nan_to_num(z), -1.0, 1.0)
+        latent = self._z_center + z * self._z_half
         s = torch.as_tensor(np.nan_to_num(states), dtype=torch.float32)
         with torch.no_grad():
-            out = self.net((s - self._s_mean) / self._s_std, torch.as_tensor(z, dtype=torch.float32)).numpy()
+            out = self.net((s - self._s_mean) / self._s_std, torch.as_tensor(latent, dtype=torch.float32)).numpy()
         a = out.astype(np.float64) * self._a_std + self._a_mean
         a = np.clip(np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0), -self.qd_limit, self.qd_limit)
         stop = bad | (np.linalg.norm(z, axis=1) <= self.deadband)
@@ -188,6 +193,7 @@ def train(dataset: Dataset, config: LatentConfig, qd_limit: np.ndarray, progress
         qd_limit: (7,) joint-speed limit the decoder's output is clipped to, rad/s.
         progress: print the loss every tenth of training.
     """
+    torch.set_num_threads(1)  # small MLPs: one thread is fastest and immune to contention
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     s = dataset.observations.astype(np.float32)
@@ -219,7 +225,8 @@ def train(dataset: Dataset, config: LatentConfig, qd_limit: np.ndarray, progress
         recon = ae(s_n, a_n)
         mse = float(((recon - a_n) ** 2).sum(-1).mean())
         z = ae.encode(s_n, a_n).numpy()
-    stats = {"train_loss": mse, "seconds": time.time() - start, "z_min": float(z.min()), "z_max": float(z.max()),
+    z_lo, z_hi = np.percentile(z, 1, axis=0), np.percentile(z, 99, axis=0)
+    stats = {"train_loss": mse, "seconds": time.time() - start, "z_p01": z_lo.tolist(), "z_p99": z_hi.tolist(),
              "pairs": n}
 
     net = _DecoderNet(s.shape[1], a.shape[1], config.latent_dim, config.hidden)
@@ -237,6 +244,8 @@ def train(dataset: Dataset, config: LatentConfig, qd_limit: np.ndarray, progress
         "s_std": [float(x) for x in s_std],
         "a_mean": [float(x) for x in a_mean],
         "a_std": [float(x) for x in a_std],
+        "z_center": [float(x) for x in (z_lo + z_hi) / 2],
+        "z_half_range": [float(max(x, 1e-3)) for x in (z_hi - z_lo) / 2],
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(config).items()},
         "dataset_source": dataset.source,
         "train_loss": mse,

@@ -4,9 +4,9 @@ Layout of a pre-training directory::
 
     pretrain/
       checkpoint/model.zip, replay.pkl, state.npz, progress.json   latest resumable state
-      snapshots/policy_<steps>.zip                                  policies kept for rollouts
+      snapshots/policy_<steps>.pt                                   policies kept for rollouts
       tb/                                                           TensorBoard logs
-      policy.zip                                                    final policy
+      policy.pt                                                     final policy
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ class SACConfig:
     """Adam learning rate."""
     batch_size: int = 256
     """Minibatch size."""
-    buffer_size: int = 200_000
-    """Replay buffer capacity (transitions)."""
+    buffer_size: int = 100_000
+    """Replay buffer capacity (transitions); ~11 MB per 100k in checkpoints."""
     learning_starts: int = 1_000
     """Random-action steps before the first update."""
     train_freq: int = 1
@@ -79,6 +79,9 @@ class PretrainConfig:
     """SAC settings."""
     progress: bool = True
     """Show a progress bar with the reward terms."""
+    torch_threads: int = 1
+    """Torch intra-op threads. Networks this small train fastest on one thread, and far slower (measured
+    ~60x on 2 busy cores) when threads contend with other processes."""
 
     def __post_init__(self) -> None:
         if self.total_steps < 1:
@@ -198,7 +201,7 @@ class Pretrainer:
             "MlpPolicy",
             self.env,
             learning_rate=cfg.learning_rate,
-            buffer_size=min(cfg.buffer_size, self.config.total_steps),
+            buffer_size=cfg.buffer_size,
             learning_starts=cfg.learning_starts,
             batch_size=cfg.batch_size,
             gamma=cfg.gamma,
@@ -251,6 +254,9 @@ class Pretrainer:
 
     def run(self) -> Path:
         """Train to ``total_steps`` (resuming from the latest checkpoint); returns the final policy path."""
+        import torch
+
+        torch.set_num_threads(self.config.torch_threads)
         final = self.out / "policy.pt"
         model = self._resume()
         if model is None:

@@ -110,8 +110,9 @@ class PandaTaskEnv(gym.Env):
             error_slice=self._slice_of(self.error_names),
         )
         # Object entries are positions (m) or angles (rad) of things on a table: +-10 bounds them all.
-        low = np.concatenate([robot.Q_MIN, np.full(n_obj, -10.0)])
-        high = np.concatenate([robot.Q_MAX, np.full(n_obj, 10.0)])
+        # Joints settle slightly past their limits under contact (soft constraints): 0.05 rad of slack.
+        low = np.concatenate([robot.Q_MIN - 0.05, np.full(n_obj, -10.0)])
+        high = np.concatenate([robot.Q_MAX + 0.05, np.full(n_obj, 10.0)])
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float64)
         self.action_space = gym.spaces.Box(-self.qd_limit, self.qd_limit, dtype=np.float64)
 

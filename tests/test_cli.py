@@ -1,0 +1,232 @@
+"""The ``ula`` command, run as a user runs it, with tiny budgets; and the presets it reads."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ula import config as run_config
+from ula.cli import main as cli_main
+from ula.errors import ConfigError
+from ula.latent import Decoder
+
+
+def assert_one_line_error(proc, *fragments: str) -> str:
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("ula: error:"), lines[0]
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    return lines[0]
+
+
+# ----- the quick run -----
+def test_quick_run_writes_results(quick_run):
+    results = json.loads((quick_run / "results.json").read_text())
+    assert results["env"] == "ula/Opening-v0" and results["preset"] == "quick"
+    assert set(results["methods"]) == {"ours", "random"}
+    for method in ("ours", "random"):
+        m = results["methods"][method]
+        assert m["n"] == 6 == len(m["final_error"]) == len(m["closest_error"])
+        assert all(np.isfinite(m["final_error"])) and all(e >= 0.0 for e in m["final_error"])
+        assert all(f >= c for f, c in zip(m["final_error"], m["closest_error"]))
+        assert m["mean_final_error"] == pytest.approx(np.mean(m["final_error"]))
+        assert sum(results["coverage"][method]["counts"]) == results["coverage"][method]["pairs"] == 400
+    assert set(results["timings_s"]) >= {"pretrain", "rollout_ours", "train_ours", "eval_ours", "total"}
+
+
+def test_quick_run_leaves_every_artifact(quick_run):
+    for rel in ("config.json", "pretrain/policy.pt", "pretrain/checkpoint/progress.json",
+                "datasets/ours.h5", "datasets/random.h5", "datasets/coverage_ours.json",
+                "decoders/ours.pt", "decoders/random.pt"):
+        assert (quick_run / rel).exists(), rel
+    cfg = json.loads((quick_run / "config.json").read_text())
+    assert cfg["pretrain"]["total_steps"] == 600 and cfg["pretrain"]["env"] == "opening"
+    decoder = Decoder.load(quick_run / "decoders" / "ours.pt", env_id="ula/Opening-v0")
+    assert decoder.meta["dataset_source"]["policy"] == "sac-snapshots"
+
+
+def test_second_run_resumes_every_stage(quick_run, tmp_path, cli):
+    out = tmp_path / "run"
+    shutil.copytree(quick_run, out)
+    kept = ["pretrain/checkpoint/model.zip", "pretrain/checkpoint/replay.pkl", "datasets/ours.h5",
+            "datasets/random.h5", "decoders/ours.pt", "decoders/random.pt"]
+    before = {rel: (out / rel).read_bytes() for rel in kept}
+    proc = cli("run", "opening", "--preset", "quick", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    # Nothing was retrained or re-collected: pre-training resumed at its end, later stages found their files.
+    for rel in kept:
+        assert (out / rel).read_bytes() == before[rel], rel
+    assert sorted(p.name for p in (out / "pretrain" / "snapshots").iterdir()) == sorted(
+        p.name for p in (quick_run / "pretrain" / "snapshots").iterdir())
+    results = json.loads((out / "results.json").read_text())
+    first = json.loads((quick_run / "results.json").read_text())
+    assert results["methods"]["ours"]["final_error"] == first["methods"]["ours"]["final_error"]
+
+
+def test_eval_subcommand(quick_run, tmp_path, cli):
+    proc = cli("eval", "opening", "--decoder", str(quick_run / "decoders" / "ours.pt"), "--preset", "quick",
+               "--placements", "1", "--placement-seed", "2000000", "--out", str(tmp_path), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "final error" in proc.stdout
+    result = json.loads((tmp_path / "eval_ours_2000000.json").read_text())
+    assert result["n"] == 6
+
+
+# ----- bad input: one line, non-zero exit, no traceback (artifacts from the fast fixtures, not the quick run) -----
+def test_unknown_env(tmp_path, cli):
+    proc = cli("run", "juggling", "--preset", "quick", "--out", str(tmp_path / "x"), cwd=tmp_path)
+    assert_one_line_error(proc, "unknown environment 'juggling'", "opening")
+    assert not (tmp_path / "x").exists()  # refused before any work
+
+
+def test_missing_decoder(tmp_path, cli):
+    proc = cli("eval", "opening", "--decoder", str(tmp_path / "nope.pt"), "--preset", "quick", "--out",
+               str(tmp_path), cwd=tmp_path)
+    assert_one_line_error(proc, "does not exist")
+
+
+@pytest.mark.parametrize("kind", ["garbage", "truncated"])
+def test_corrupt_decoder(decoder_file, tmp_path, cli, kind):
+    path = tmp_path / "bad.pt"
+    raw = decoder_file.read_bytes()
+    path.write_bytes(b"garbage" * 100 if kind == "garbage" else raw[: len(raw) // 2])
+    proc = cli("eval", "opening", "--decoder", str(path), "--preset", "quick", "--out", str(tmp_path), cwd=tmp_path)
+    assert_one_line_error(proc, "corrupt")
+
+
+def test_decoder_for_another_env(decoder_file, tmp_path, cli):
+    decoder = Decoder.load(decoder_file)
+    decoder.meta["env_id"] = "ula/Pushing-v0"
+    path = decoder.save(tmp_path / "pushing.pt")
+    proc = cli("eval", "opening", "--decoder", str(path), "--preset", "quick", "--out", str(tmp_path), cwd=tmp_path)
+    assert_one_line_error(proc, "ula/Pushing-v0")
+
+
+@pytest.mark.parametrize("name", ["model.zip", "replay.pkl"])
+def test_corrupt_checkpoint(pretrain_dir, tmp_path, cli, name):
+    out = tmp_path / "run"
+    shutil.copytree(pretrain_dir, out / "pretrain")
+    (out / "pretrain" / "checkpoint" / name).write_bytes(b"\x80\x04junk")
+    proc = cli("pretrain", "opening", "--preset", "quick", "--out", str(out), cwd=tmp_path)
+    assert_one_line_error(proc, "checkpoint", "corrupt")
+
+
+# Run as a user runs them: a fresh interpreter per case.
+PRESET_CASES = {
+    "unknown field": ({"pretrain": {"bogus": 1}}, "pretrain.bogus"),
+    "wrong type": ({"pretrain": {"total_steps": "many"}}, "pretrain.total_steps"),
+    "negative total_steps": ({"pretrain": {"total_steps": -5}}, "total_steps"),
+}
+# The same error path in process (``ula.cli.main``), where a fresh interpreter per case would cost seconds.
+MORE_PRESET_CASES = {
+    "unknown section": ({"training": {}}, "training"),
+    "bool for int": ({"rollout": {"n_pairs": True}}, "rollout.n_pairs"),
+    "float for int": ({"pretrain": {"total_steps": 1.5}}, "pretrain.total_steps"),
+    "list of strings for hidden": ({"latent": {"hidden": ["a"]}}, "latent.hidden"),
+    "even grid": ({"base": "quick", "eval": {"human": {"grid": 4}}}, "grid"),
+    "zero log_eps": ({"pretrain": {"reward": {"log_eps": 0}}}, "log_eps"),
+    "bad base": ({"base": "huge"}, "base"),
+    "section not an object": ({"pretrain": 3}, "pretrain"),
+    "not an object": ([1, 2], "JSON object"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PRESET_CASES))
+def test_invalid_preset_file(tmp_path, cli, case):
+    preset, fragment = PRESET_CASES[case]
+    path = tmp_path / "preset.json"
+    path.write_text(json.dumps(preset))
+    proc = cli("run", "opening", "--preset", str(path), "--out", str(tmp_path / "x"), cwd=tmp_path)
+    assert_one_line_error(proc, fragment)
+    assert not (tmp_path / "x").exists()  # refused before any work
+
+
+def main_in_process(capsys, *args: str) -> subprocess.CompletedProcess:
+    code = cli_main(list(args))
+    captured = capsys.readouterr()
+    return subprocess.CompletedProcess(args, code, captured.out, captured.err)
+
+
+@pytest.mark.parametrize("case", sorted(MORE_PRESET_CASES))
+def test_invalid_preset_file_in_process(tmp_path, capsys, case):
+    preset, fragment = MORE_PRESET_CASES[case]
+    path = tmp_path / "preset.json"
+    path.write_text(json.dumps(preset))
+    proc = main_in_process(capsys, "run", "opening", "--preset", str(path), "--out", str(tmp_path / "x"))
+    assert proc.returncode == 2
+    assert_one_line_error(proc, fragment)
+    assert not (tmp_path / "x").exists()
+
+
+def test_malformed_preset_file_and_unknown_preset_name(tmp_path, capsys):
+    path = tmp_path / "preset.json"
+    path.write_text("{not json")
+    assert_one_line_error(main_in_process(capsys, "run", "opening", "--preset", str(path), "--out", str(tmp_path)),
+                          "not valid JSON")
+    assert_one_line_error(main_in_process(capsys, "run", "opening", "--preset", "nopreset", "--out", str(tmp_path)),
+                          "unknown preset 'nopreset'")
+
+
+def test_missing_dataset_for_train(tmp_path, cli):
+    proc = cli("train", "opening", "--preset", "quick", "--out", str(tmp_path / "empty"), cwd=tmp_path)
+    assert_one_line_error(proc, "does not exist")
+
+
+# ----- presets, in process -----
+def test_presets_resolve_env_and_seed():
+    cfg = run_config.load_preset("quick", "opening", 7)
+    assert cfg.pretrain.env == "opening"
+    assert cfg.pretrain.seed == cfg.rollout.seed == cfg.latent.seed == 7
+    assert run_config.load_preset("default", "opening", 0).pretrain.total_steps == 50_000
+
+
+def test_preset_file_overrides_and_coerces(tmp_path):
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({"base": "quick", "pretrain": {"total_steps": 900, "sac": {"hidden": [8, 8],
+                                "learning_rate": 1}}, "eval": {"human": {"grid": 7}}}))
+    cfg = run_config.load_preset(str(path), "opening", 0)
+    assert cfg.pretrain.total_steps == 900
+    assert cfg.pretrain.sac.hidden == (8, 8)
+    assert cfg.pretrain.sac.learning_rate == 1.0 and isinstance(cfg.pretrain.sac.learning_rate, float)
+    assert cfg.eval.human.grid == 7
+    assert cfg.rollout == run_config.load_preset("quick", "opening", 0).rollout  # untouched sections kept
+    json.dumps(run_config.to_dict(cfg))
+
+
+@pytest.mark.parametrize("changes", [{"pretrain": {"sac": {"hidden": [8, "x"]}}},
+                                     {"pretrain": {"sac": {"target_entropy": "high"}}},
+                                     {"latent": {"deadband": 2.0}}])
+def test_override_rejects_bad_values(changes):
+    with pytest.raises(ConfigError):
+        run_config.override(run_config.load_preset("quick", "opening", 0), changes)
+
+
+def test_override_accepts_none_for_optional_fields():
+    cfg = run_config.override(run_config.load_preset("quick", "opening", 0),
+                              {"pretrain": {"sac": {"target_entropy": None}}})
+    assert cfg.pretrain.sac.target_entropy is None
+
+
+def test_help_lists_the_subcommands(tmp_path, cli):
+    proc = cli("--help", cwd=tmp_path)
+    assert proc.returncode == 0
+    for sub in ("run", "pretrain", "rollout", "train", "eval"):
+        assert sub in proc.stdout
+
+
+def test_console_script_is_installed(tmp_path):
+    beside = Path(sys.executable).with_name("ula")  # the venv's script, even when the venv is not activated
+    script = str(beside) if beside.exists() else shutil.which("ula")
+    assert script, "the `ula` console script is not on PATH; reinstall with `pip install -e .`"
+    proc = subprocess.run([script, "run", "juggling"], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          check=False)
+    assert_one_line_error(proc, "unknown environment 'juggling'")

@@ -1,0 +1,341 @@
+"""Every registered environment: Gymnasium API, time limit, determinism, warnings, the command guard, placements."""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from ula import envs
+from ula.envs import opening, robot
+from ula.errors import EnvironmentSpecError, UlaError
+
+ENV_NAMES = sorted(envs.ENVIRONMENTS)
+SCENES = sorted(robot.ASSETS.glob("*.xml"))
+
+
+def rollout(env: gym.Env, seed: int, n_steps: int, options: dict | None = None) -> np.ndarray:
+    obs, _ = env.reset(seed=seed, options=options)
+    rng = np.random.default_rng(seed)
+    out = [obs]
+    for _ in range(n_steps):
+        obs, *_ = env.step(rng.uniform(env.action_space.low, env.action_space.high))
+        out.append(obs)
+    return np.array(out)
+
+
+# ----- Gymnasium API -----
+@pytest.mark.parametrize("name", ENV_NAMES)
+def test_check_env(name):
+    env = gym.make(envs.ENVIRONMENTS[name])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any checker warning fails
+        check_env(env.unwrapped)
+    env.close()
+
+
+@pytest.mark.parametrize("name", ENV_NAMES)
+def test_registered_with_a_time_limit(name):
+    env = envs.make(name)
+    assert env.spec.id == envs.ENVIRONMENTS[name]
+    assert env.spec.max_episode_steps == envs.EPISODE_STEPS
+    env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape)
+    for i in range(envs.EPISODE_STEPS):
+        _, reward, terminated, truncated, _ = env.step(zero)
+        assert reward == 0.0 and not terminated
+        assert truncated == (i == envs.EPISODE_STEPS - 1)
+    env.close()
+
+
+def test_env_id_accepts_names_and_ids():
+    assert envs.env_id("opening") == "ula/Opening-v0"
+    assert envs.env_id("Opening") == "ula/Opening-v0"
+    assert envs.env_id("ula/opening-v0") == "ula/Opening-v0"
+    with pytest.raises(EnvironmentSpecError, match="known environments: opening"):
+        envs.env_id("juggling")
+    assert issubclass(EnvironmentSpecError, UlaError)
+
+
+@pytest.mark.parametrize("name", ENV_NAMES)
+def test_observations_shape_dtype_finite(name):
+    env = envs.make(name)
+    base = env.unwrapped
+    obs, info = env.reset(seed=3)
+    assert obs.shape == env.observation_space.shape == (len(base.layout.names),)
+    assert obs.dtype == np.float64 and np.all(np.isfinite(obs))
+    assert env.observation_space.contains(obs)
+    assert set(info) >= {"ee_to_object", "warnings"}
+    np.testing.assert_array_equal(obs[:7], base.joint_positions())
+    np.testing.assert_array_equal(obs[slice(*base.layout.object_slice)], base.object_state())
+    assert env.action_space.shape == (7,)
+    np.testing.assert_array_equal(env.action_space.high, base.qd_limit)
+    env.close()
+
+
+# ----- determinism -----
+@pytest.mark.parametrize("name", ENV_NAMES)
+def test_seeded_determinism(name):
+    a, b = envs.make(name), envs.make(name)
+    np.testing.assert_array_equal(rollout(a, seed=7, n_steps=30), rollout(b, seed=7, n_steps=30))
+    # Reusing one env after other episodes gives the same episode again.
+    rollout(a, seed=8, n_steps=5)
+    np.testing.assert_array_equal(rollout(a, seed=7, n_steps=30), rollout(b, seed=7, n_steps=30))
+    assert not np.array_equal(rollout(a, seed=7, n_steps=5), rollout(b, seed=9, n_steps=5))
+    a.close(), b.close()
+
+
+# ----- physics health -----
+@pytest.mark.parametrize("name", ENV_NAMES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_actions_raise_no_mujoco_warning(name, seed):
+    env = envs.make(name)
+    base = env.unwrapped
+    n_steps = 2 * round(1.0 / base.control_dt)  # 2 s of simulated time
+    rollout(env, seed=seed, n_steps=n_steps)
+    assert base.data.time >= 1.0
+    assert base.data.warning.number.sum() == 0, {
+        mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(base.data.warning.number) if n}
+    env.close()
+
+
+@pytest.mark.parametrize("scene", SCENES, ids=[p.stem for p in SCENES])
+def test_every_scene_file_steps_one_second_without_warnings(scene: Path):
+    model = mujoco.MjModel.from_xml_path(str(scene))
+    data = mujoco.MjData(model)
+    adr = np.array([model.joint(n).qposadr[0] for n in robot.JOINT_NAMES])
+    acts = np.array([model.actuator(n).actadr[0] for n in robot.JOINT_NAMES])
+    data.qpos[adr] = robot.HOME_Q
+    data.act[acts] = robot.HOME_Q
+    rng = np.random.default_rng(0)
+    arm = np.array([model.actuator(n).id for n in robot.JOINT_NAMES])
+    while data.time < 1.0:
+        if round(data.time / model.opt.timestep) % 50 == 0:
+            data.ctrl[arm] = rng.uniform(-robot.QD_MAX, robot.QD_MAX) * 0.5
+        mujoco.mj_step(model, data)
+    assert data.warning.number.sum() == 0
+    assert np.all(np.isfinite(data.qpos))
+
+
+# ----- the command guard -----
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_commands_zero_velocity(opening_env, bad):
+    base = opening_env.unwrapped
+    opening_env.reset(seed=0)
+    opening_env.step(np.full(7, 0.5))  # moving, so that a stop is visible
+    action = np.full(7, 0.3)
+    action[2] = bad
+    obs, *_ = opening_env.step(action)
+    np.testing.assert_array_equal(base.data.ctrl[base.arm_ctrl], np.zeros(7))
+    assert np.all(np.isfinite(obs))
+
+
+def test_malformed_action_commands_zero_velocity(opening_env):
+    base = opening_env.unwrapped
+    opening_env.reset(seed=0)
+    for action in (np.ones(6), np.ones((2, 7)), np.ones(8)):
+        np.testing.assert_array_equal(base.apply_command(action), np.zeros(7))
+        np.testing.assert_array_equal(base.data.ctrl[base.arm_ctrl], np.zeros(7))
+
+
+def test_commands_are_clipped_to_the_velocity_limits(opening_env):
+    base = opening_env.unwrapped
+    opening_env.reset(seed=0, options={"q": robot.HOME_Q})
+    sent = base.apply_command(np.full(7, 100.0))
+    np.testing.assert_array_equal(sent, base.qd_limit)
+    np.testing.assert_array_equal(base.data.ctrl[base.arm_ctrl], base.qd_limit)
+    np.testing.assert_array_equal(base.apply_command(np.full(7, -100.0)), -base.qd_limit)
+    # Asking for more than the Panda allows still gives the Panda's limits.
+    fast = envs.OpeningEnv(max_joint_speed=50.0)
+    np.testing.assert_array_equal(fast.qd_limit, robot.QD_MAX)
+
+
+def test_guard_velocity_never_leaves_the_joint_range():
+    rng = np.random.default_rng(0)
+    dt = 0.1
+    for _ in range(2000):
+        q = rng.uniform(robot.Q_MIN, robot.Q_MAX)
+        if rng.uniform() < 0.3:  # sit on a limit
+            q = np.where(rng.uniform(size=7) < 0.5, robot.Q_MIN, robot.Q_MAX)
+        qd = rng.normal(0.0, 5.0, 7)
+        qd_max = rng.uniform(0.1, 5.0, 7)
+        out = robot.guard_velocity(qd, q, dt, qd_max)
+        assert np.all(np.abs(out) <= np.minimum(qd_max, robot.QD_MAX) + 1e-12)
+        nxt = q + out * dt
+        assert np.all(nxt <= robot.Q_MAX + 1e-12) and np.all(nxt >= robot.Q_MIN - 1e-12)
+        assert np.all(np.sign(out) * np.sign(qd) >= 0)  # clipping never reverses a command
+
+
+def test_guard_velocity_stops_at_a_limit_and_rejects_bad_input():
+    dt = 0.1
+    np.testing.assert_array_equal(robot.guard_velocity(np.ones(7), robot.Q_MAX, dt), np.zeros(7))
+    np.testing.assert_array_equal(robot.guard_velocity(-np.ones(7), robot.Q_MAX, dt), -np.ones(7))
+    q = robot.HOME_Q.copy()
+    q[3] = robot.Q_MAX[3] - 0.01  # 1 cm-rad of room: 0.1 rad/s at most
+    np.testing.assert_allclose(robot.guard_velocity(np.full(7, 1.0), q, dt)[3], 0.1)
+    bad_q = robot.HOME_Q.copy()
+    bad_q[0] = np.nan
+    np.testing.assert_array_equal(robot.guard_velocity(np.ones(7), bad_q, dt), np.zeros(7))
+    np.testing.assert_array_equal(robot.guard_velocity(np.ones(3), robot.HOME_Q, dt), np.zeros(7))
+
+
+@pytest.mark.parametrize("joint", [0, 6])  # joints whose full sweep from home hits nothing
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_full_speed_command_stops_at_the_position_limit(opening_env, joint, direction):
+    base = opening_env.unwrapped
+    opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.0})
+    action = np.zeros(7)
+    action[joint] = direction * base.qd_limit[joint]
+    worst = 0.0
+    for _ in range(70):  # 7 s: far more than the sweep takes
+        opening_env.step(action)
+        q = base.joint_positions()
+        worst = max(worst, float(np.max(q - robot.Q_MAX)), float(np.max(robot.Q_MIN - q)))
+        act = base.data.act[base._arm_act]
+        assert np.all(act <= robot.Q_MAX) and np.all(act >= robot.Q_MIN)
+    limit = robot.Q_MAX[joint] if direction > 0 else robot.Q_MIN[joint]
+    assert base.joint_positions()[joint] == pytest.approx(limit, abs=1e-3)
+    assert worst < 1e-4  # the soft joint limit lets it in by no more than this (rad)
+
+
+@pytest.mark.xfail(strict=True, reason="observation_space bounds are exactly Q_MIN/Q_MAX, but a joint servoed onto "
+                   "its limit can settle past it (by ~1e-6 rad driving all joints at once, by up to ~1e-2 rad when a "
+                   "contact pushes), so the observation leaves the space")
+def test_observation_stays_in_space_at_joint_limits(opening_env):
+    opening_env.reset(seed=1, options={"opening": 0.0})
+    for _ in range(60):
+        obs, *_ = opening_env.step(opening_env.unwrapped.qd_limit)
+    assert opening_env.observation_space.contains(obs)
+
+
+# ----- placements and reset options -----
+def test_placements_differ_across_seeds_and_stay_in_range(opening_env):
+    base = opening_env.unwrapped
+    seen = []
+    handles = []
+    for seed in range(20):
+        obs, _ = opening_env.reset(seed=seed)
+        p = base.placement
+        for key, (lo, hi) in opening.PLACEMENT_RANGE.items():
+            assert lo <= p[key] <= hi, (key, p[key])
+        body = base.model.body("cabinet")
+        np.testing.assert_allclose(body.pos[:2], [p["x"], p["y"]])
+        np.testing.assert_allclose(body.quat, [np.cos(p["yaw"] / 2), 0, 0, np.sin(p["yaw"] / 2)])
+        seen.append(tuple(p[k] for k in sorted(p)))
+        handles.append(obs[8:11])
+    assert len(set(seen)) == 20
+    seen_arr = np.array(seen)
+    # They cover the ranges rather than clustering (20 uniform draws span most of each range).
+    for i, key in enumerate(sorted(opening.PLACEMENT_RANGE)):
+        lo, hi = opening.PLACEMENT_RANGE[key]
+        assert np.ptp(seen_arr[:, i]) > 0.5 * (hi - lo)
+    assert np.ptp(np.array(handles)[:, 1]) > 0.1  # the handle moves with the cabinet
+
+
+@pytest.mark.parametrize("name", ENV_NAMES)
+def test_every_env_samples_placements_in_its_documented_range(name):
+    env = envs.make(name)
+    base = env.unwrapped
+    ranges = sys.modules[type(base).__module__].PLACEMENT_RANGE
+    seen = set()
+    for seed in range(10):
+        obs, _ = env.reset(seed=seed)
+        assert set(base.placement) == set(ranges)
+        for key, (lo, hi) in ranges.items():
+            assert lo <= base.placement[key] <= hi, (key, base.placement[key])
+        seen.add(tuple(sorted(base.placement.items())))
+        assert env.observation_space.contains(obs)
+    assert len(seen) == 10
+    env.close()
+
+
+@pytest.mark.parametrize("name", ENV_NAMES)
+def test_every_env_describes_its_evaluation(name):
+    env = envs.make(name)
+    base = env.unwrapped
+    width = base.layout.error_slice[1] - base.layout.error_slice[0]
+    assert base.latent_dim in (1, 2)
+    assert len(base.goals()) >= 1 and all(g.shape == (width,) for g in base.goals())
+    assert len(base.start_options()) >= 1
+    edges = np.asarray(base.coverage_edges())
+    assert edges.ndim >= 1 and np.all(np.isfinite(edges))
+    env.close()
+
+
+def test_same_seed_same_placement(opening_env):
+    opening_env.reset(seed=5)
+    first = dict(opening_env.unwrapped.placement)
+    opening_env.reset(seed=6)
+    opening_env.reset(seed=5)
+    assert opening_env.unwrapped.placement == first
+
+
+def test_reset_options_are_honoured(opening_env):
+    base = opening_env.unwrapped
+    placement = {"x": 0.65, "y": 0.05, "yaw": 0.1}
+    obs, _ = opening_env.reset(seed=0, options={"placement": placement, "opening": 0.1, "q": robot.HOME_Q})
+    assert base.placement == placement
+    assert obs[7] == pytest.approx(0.1)
+    np.testing.assert_array_equal(obs[:7], robot.HOME_Q)
+    obs, _ = opening_env.reset(seed=0, options={"opening": 5.0})
+    assert obs[7] == pytest.approx(opening.DRAWER_TRAVEL)  # clipped to the drawer's travel
+    obs, _ = opening_env.reset(seed=0, options={"q": robot.Q_MAX + 1.0})
+    np.testing.assert_array_equal(obs[:7], robot.Q_MAX)  # clipped to the joint range
+
+
+def test_initial_openings_mix_closed_and_random(opening_env):
+    openings = np.array([opening_env.reset(seed=s)[0][7] for s in range(60)])
+    assert np.all((openings >= 0.0) & (openings <= opening.DRAWER_TRAVEL))
+    closed = np.mean(openings == 0.0)
+    assert 0.1 < closed < 0.6  # random_opening_prob = 0.7 by default
+    assert np.ptp(openings) > 0.15
+
+
+def test_home_noise_stays_within_its_half_width(opening_env):
+    base = opening_env.unwrapped
+    for seed in range(10):
+        obs, _ = opening_env.reset(seed=seed)
+        assert np.all(np.abs(obs[:7] - robot.HOME_Q) <= base.home_noise + 1e-12)
+
+
+def test_layout_names_the_observation(opening_env):
+    layout = opening_env.unwrapped.layout
+    assert layout.names == ("q1", "q2", "q3", "q4", "q5", "q6", "q7", "opening", "handle_x", "handle_y", "handle_z")
+    assert layout.object_slice == (7, 11)
+    assert layout.entropy_slice == layout.error_slice == (7, 8)
+    assert type(layout).from_dict(layout.to_dict()) == layout
+
+
+def test_goals_and_start_options_are_inside_the_travel(opening_env):
+    base = opening_env.unwrapped
+    for goal in base.goals():
+        assert goal.shape == (1,) and 0.0 < goal[0] < opening.DRAWER_TRAVEL
+    for start in base.start_options():
+        assert 0.0 <= start["opening"] <= opening.DRAWER_TRAVEL
+    edges = base.coverage_edges()
+    np.testing.assert_allclose(edges, [0.0, 0.05, 0.1, 0.15, 0.2, 0.25])
+
+
+def test_gripper_option_moves_the_fingers(opening_env):
+    base = opening_env.unwrapped
+    opening_env.reset(seed=0, options={"gripper_open": True})
+    finger = base.model.joint("finger_joint1").qposadr[0]
+    assert base.data.qpos[finger] == pytest.approx(robot.GRIPPER_OPEN)
+    opening_env.reset(seed=0, options={"gripper_open": False})
+    assert base.data.qpos[finger] == pytest.approx(robot.GRIPPER_CLOSED)
+
+
+def test_physics_state_round_trips(opening_env):
+    base = opening_env.unwrapped
+    rollout(opening_env, seed=0, n_steps=3)
+    state = base.physics_state()
+    data = mujoco.MjData(base.model)
+    mujoco.mj_setState(base.model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    np.testing.assert_array_equal(data.qpos, base.data.qpos)
+    np.testing.assert_array_equal(data.act, base.data.act)

@@ -1,0 +1,207 @@
+"""The simulated human: its candidate grid, its choice (checked by brute force), episodes and evaluation."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from ula import envs
+from ula.envs import opening, robot
+from ula.errors import ArtifactError, ConfigError
+from ula.evaluate import EvalConfig, evaluate, placements
+from ula.human import HumanConfig, SimulatedHuman, latent_grid, run_episode
+from ula.latent import Decoder
+
+GOAL = np.array([0.14])
+
+
+@pytest.mark.parametrize("grid, dim", [(3, 1), (5, 1), (21, 1), (5, 2), (11, 2)])
+def test_latent_grid(grid, dim):
+    z = latent_grid(grid, dim)
+    assert z.shape == (grid**dim, dim)
+    np.testing.assert_array_equal(z[0], np.zeros(dim))
+    assert z.min() == -1.0 and z.max() == 1.0
+    assert len(np.unique(z, axis=0)) == grid**dim
+    norms = np.linalg.norm(z, axis=1)
+    assert np.all(np.diff(norms) >= 0)  # ordered by distance from the released stick
+    np.testing.assert_allclose(np.unique(z), np.linspace(-1, 1, grid))
+
+
+@pytest.mark.parametrize("kwargs", [{"grid": 4}, {"grid": 1}, {"grid": 2}, {"horizon": 0}, {"horizon": -1}])
+def test_human_config_validation(kwargs):
+    with pytest.raises(ConfigError):
+        HumanConfig(**kwargs)
+
+
+def reset(env, seed: int = 0) -> None:
+    env.reset(seed=seed, options={"q": robot.HOME_Q, "opening": 0.05,
+                                  "placement": {"x": 0.62, "y": 0.0, "yaw": 0.0}})
+
+
+@pytest.fixture
+def make_human():
+    """SimulatedHuman factory; closes every look-ahead thread pool it made."""
+    made = []
+
+    def make(env, decoder, config):
+        human = SimulatedHuman(env.unwrapped, decoder, config)
+        made.append(human)
+        return human
+
+    yield make
+    for human in made:
+        human.close()
+
+
+def test_zero_decoder_means_the_stick_stays_released(opening_env, decoder_factory, make_human):
+    reset(opening_env)
+    human = make_human(opening_env, decoder_factory(opening_env, zero=True), HumanConfig(grid=5))
+    z, cost = human.decide(GOAL)
+    np.testing.assert_array_equal(z, [0.0])
+    # Nothing moves, so J is that of the current state.
+    base = opening_env.unwrapped
+    assert cost == pytest.approx(human.cost(base.data, GOAL), rel=1e-6, abs=1e-12)
+
+
+def brute_force_costs(env, human: SimulatedHuman, goal: np.ndarray) -> np.ndarray:
+    """J of every candidate held for H control steps, each simulated on its own MjData with mj_step.
+
+    As the human does, the action is re-decoded from each candidate's simulated state at every control step
+    (decoded as one batch: float32 rounding differs between batch sizes) and guarded at that state.
+    """
+    base = env.unwrapped
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = base.physics_state()
+    datas = []
+    for _ in human.candidates:
+        data = mujoco.MjData(base.model)
+        mujoco.mj_setState(base.model, data, state0, spec)
+        data.ctrl[:] = base.data.ctrl
+        mujoco.mj_kinematics(base.model, data)
+        datas.append(data)
+    for _ in range(human.config.horizon):
+        obs = np.array([base.observation(d) for d in datas])
+        actions = human.decoder(human.candidates, obs)
+        for data, action, o in zip(datas, actions, obs):
+            data.ctrl[base.arm_ctrl] = robot.guard_velocity(action, o[:7], base.control_dt, base.qd_limit)
+            for _ in range(base.n_substeps):
+                mujoco.mj_step(base.model, data)
+            mujoco.mj_kinematics(base.model, data)
+    return np.array([human.cost(d, goal) for d in datas])
+
+
+@pytest.mark.parametrize("seed, horizon", [(0, 1), (1, 3)])
+def test_decision_is_the_argmin_over_the_grid(opening_env, decoder_factory, make_human, seed, horizon):
+    reset(opening_env, seed)
+    cfg = HumanConfig(grid=7, horizon=horizon)
+    human = make_human(opening_env, decoder_factory(opening_env, seed=seed, scale=3.0), cfg)
+    costs = brute_force_costs(opening_env, human, GOAL)
+    np.testing.assert_allclose(human.lookahead(GOAL), costs, rtol=1e-9, atol=1e-14)
+    z, cost = human.decide(GOAL)
+    best = int(np.argmin(costs))
+    if costs[0] - costs[best] <= cfg.tolerance:
+        best = 0
+    np.testing.assert_array_equal(z, human.candidates[best])
+    assert cost == pytest.approx(costs[best], rel=1e-9, abs=1e-14)
+    assert np.ptp(costs) > cfg.tolerance  # the decoder moves the arm, so the choice is not trivial
+
+
+def test_decision_is_deterministic(opening_env, decoder_factory, make_human):
+    decoder = decoder_factory(opening_env, seed=4, scale=3.0)
+    base = opening_env.unwrapped
+    reset(opening_env)
+    before = base.physics_state()
+    first = make_human(opening_env, decoder, HumanConfig(grid=9, horizon=2, threads=2)).decide(GOAL)
+    np.testing.assert_array_equal(base.physics_state(), before)  # deciding does not move the real arm
+    again = make_human(opening_env, decoder, HumanConfig(grid=9, horizon=2, threads=2)).decide(GOAL)
+    single = make_human(opening_env, decoder, HumanConfig(grid=9, horizon=2, threads=1)).decide(GOAL)
+    reset(opening_env)
+    after_reset = make_human(opening_env, decoder, HumanConfig(grid=9, horizon=2)).decide(GOAL)
+    for result in (again, single, after_reset):
+        np.testing.assert_array_equal(result[0], first[0])
+        assert result[1] == first[1]
+
+
+def test_released_stick_skips_the_lookahead_until_something_moves(opening_env, decoder_factory, make_human,
+                                                                  monkeypatch):
+    reset(opening_env)
+    human = make_human(opening_env, decoder_factory(opening_env, zero=True), HumanConfig(grid=5, horizon=1))
+    calls = []
+    lookahead = human.lookahead
+    monkeypatch.setattr(human, "lookahead", lambda goal: calls.append(1) or lookahead(goal))
+    z0, c0 = human.decide(GOAL)
+    assert len(calls) == 1 and np.all(z0 == 0.0)
+    z1, c1 = human.decide(GOAL)
+    assert len(calls) == 1 and np.all(z1 == 0.0) and c1 == c0  # same state: same choice, no look-ahead
+    human.reset()
+    human.decide(GOAL)
+    assert len(calls) == 2
+    opening_env.step(np.full(7, 0.3))  # the state changes: look again
+    human.decide(GOAL)
+    assert len(calls) == 3
+
+
+@pytest.mark.xfail(strict=True, reason="SimulatedHuman.decide's rest shortcut compares only the state, not the "
+                   "goal: after z = 0 for one goal, a new goal in the same state gets the stale z = 0")
+def test_a_new_goal_is_looked_at_afresh(opening_env, decoder_factory, make_human, monkeypatch):
+    reset(opening_env)
+    human = make_human(opening_env, decoder_factory(opening_env, zero=True), HumanConfig(grid=5, horizon=1))
+    calls = []
+    lookahead = human.lookahead
+    monkeypatch.setattr(human, "lookahead", lambda goal: calls.append(goal.copy()) or lookahead(goal))
+    human.decide(np.array([0.05]))
+    human.decide(np.array([0.22]))
+    assert len(calls) == 2
+
+
+def test_decoder_for_another_env_is_refused(opening_env, decoder_factory):
+    decoder = decoder_factory(opening_env)
+    foreign = Decoder(decoder.net, {**decoder.meta, "env_id": "ula/Pushing-v0"})
+    with pytest.raises(ArtifactError):
+        SimulatedHuman(opening_env.unwrapped, foreign, HumanConfig())
+
+
+def test_run_episode(opening_env, decoder_factory, make_human):
+    human = make_human(opening_env, decoder_factory(opening_env, seed=2, scale=3.0), HumanConfig(grid=3, horizon=1))
+    options = {"q": robot.HOME_Q, "opening": 0.0}
+    result = run_episode(opening_env, human, GOAL, options, seed=0)
+    assert result["final_error"] >= result["closest_error"] >= 0.0
+    traj = np.array(result["trajectory"])
+    assert traj.shape == (envs.EPISODE_STEPS + 1, 1)
+    assert traj[0, 0] == pytest.approx(0.0)
+    dist = np.abs(traj[:, 0] - GOAL[0])
+    assert result["final_error"] == pytest.approx(dist[-1])
+    assert result["closest_error"] == pytest.approx(dist.min())
+    z = np.array(result["z"])
+    assert z.shape == (envs.EPISODE_STEPS, 1)
+    assert set(np.unique(z)) <= {-1.0, 0.0, 1.0}
+
+
+def test_evaluate_with_a_still_arm_measures_the_start_error(decoder_factory):
+    env = envs.make("opening")
+    decoder = decoder_factory(env, zero=True)
+    env.close()
+    result = evaluate("opening", decoder, EvalConfig(n_placements=1, human=HumanConfig(grid=3, horizon=1)),
+                      progress=False)
+    expected = [abs(g - s) for s in opening.START_OPENINGS for g in opening.GOAL_OPENINGS]
+    assert result["n"] == len(expected) == 6
+    np.testing.assert_allclose(result["final_error"], expected, atol=1e-6)
+    np.testing.assert_allclose(result["closest_error"], expected, atol=1e-6)
+    assert result["mean_final_error"] == pytest.approx(np.mean(expected), abs=1e-6)
+    assert result["std_final_error"] == pytest.approx(np.std(expected, ddof=1), abs=1e-6)
+    for episode in result["episodes"]:
+        assert set(episode) >= {"placement", "start", "goal", "final_error", "closest_error", "final_state"}
+
+
+def test_evaluation_placements_are_seeded_and_distinct():
+    a = placements("opening", 5, seed=123)
+    b = placements("opening", 5, seed=123)
+    c = placements("opening", 5, seed=124)
+    assert a == b and a != c
+    assert len({tuple(sorted(p.items())) for p in a}) == 5
+
+
+def test_eval_config_validation():
+    with pytest.raises(ConfigError):
+        EvalConfig(n_placements=0)

@@ -1,0 +1,165 @@
+"""Pre-training: the reward wrapper, checkpoints, resuming, and damaged checkpoints."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from stable_baselines3 import SAC
+
+from ula.errors import ArtifactError, ConfigError
+from ula.pretrain import IntrinsicRewardWrapper, PretrainConfig, Pretrainer, SACConfig, make_training_env
+from ula.reward import RewardConfig, entropy_term
+
+# Same settings as the session's tiny run (conftest.TINY_*), so a copy of it can be resumed.
+SAC_TINY = SACConfig(hidden=(16, 16), batch_size=32, learning_starts=100)
+
+
+def tiny(total_steps: int, **kwargs) -> PretrainConfig:
+    return PretrainConfig(total_steps=total_steps, checkpoint_every=100, progress=False, sac=SAC_TINY, **kwargs)
+
+
+def copy_run(src: Path, tmp_path: Path) -> Path:
+    dst = tmp_path / "pretrain"
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_wrapper_reward_is_entropy_minus_distance():
+    cfg = RewardConfig(k=1, buffer_size=50, distance_weight=2.0)
+    env = make_training_env(PretrainConfig(reward=cfg))
+    assert isinstance(env, IntrinsicRewardWrapper)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    openings = []
+    for _ in range(20):
+        obs, reward, _, _, info = env.step(rng.uniform(-1, 1, 7))
+        assert np.isfinite(reward)
+        assert reward == pytest.approx(info["entropy"] - 2.0 * info["distance"])
+        assert info["distance"] == pytest.approx(info["ee_to_object"])
+        assert info["object_moved"] >= 0.0
+        openings.append(obs[7])
+    # The entropy term is the kNN distance of the opening against the openings before it.
+    last = openings[-1]
+    d = np.min(np.abs(np.array(openings[:-1]) - last))
+    assert info["entropy"] == pytest.approx(float(entropy_term(d, cfg.log_eps)))
+    assert env.reward_fn.count == 20
+    env.close()
+
+
+def test_tiny_run_writes_checkpoints_and_snapshots(pretrain_dir):
+    ckpt = pretrain_dir / "checkpoint"
+    for name in ("model.zip", "replay.pkl", "state.npz", "progress.json"):
+        assert (ckpt / name).exists(), name
+    progress = json.loads((ckpt / "progress.json").read_text())
+    assert progress["steps"] == 300
+    assert progress["config"]["env"] == "opening" and progress["config"]["total_steps"] == 300
+    snaps = sorted(p.name for p in (pretrain_dir / "snapshots").glob("policy_*.pt"))
+    assert snaps == ["policy_00000100.pt", "policy_00000200.pt", "policy_00000300.pt"]
+    assert (pretrain_dir / "policy.pt").exists()
+    assert any((pretrain_dir / "tb").rglob("events.out.tfevents.*"))
+    state = np.load(ckpt / "state.npz")
+    assert int(state["count"]) == 300
+    model = SAC.load(ckpt / "model.zip", device="cpu")
+    assert model.num_timesteps == 300
+    assert model._n_updates == 300 - 100  # one update per step after learning_starts
+
+
+def test_resume_continues_instead_of_starting_over(pretrain_dir, tmp_path):
+    out = copy_run(pretrain_dir, tmp_path)
+    saved = SAC.load(out / "checkpoint" / "model.zip", device="cpu")
+    saved.load_replay_buffer(out / "checkpoint" / "replay.pkl")
+
+    run = Pretrainer(tiny(400), out)
+    model = run._resume()
+    assert model is not None
+    assert model.num_timesteps == 300 and model._n_updates == 200
+    assert model.replay_buffer.size() == 300
+    np.testing.assert_array_equal(model.replay_buffer.observations, saved.replay_buffer.observations)
+    np.testing.assert_array_equal(model.replay_buffer.actions, saved.replay_buffer.actions)
+    assert run.env.reward_fn.count == 300
+    np.testing.assert_array_equal(run.env.reward_fn.buffer, np.load(out / "checkpoint" / "state.npz")["buffer"])
+
+    Pretrainer(tiny(400), out).run()
+    progress = json.loads((out / "checkpoint" / "progress.json").read_text())
+    assert progress["steps"] == 400
+    resumed = SAC.load(out / "checkpoint" / "model.zip", device="cpu")
+    assert resumed.num_timesteps == 400
+    assert resumed._n_updates == 300  # 200 before, 100 after: learning did not wait for learning_starts again
+    assert int(np.load(out / "checkpoint" / "state.npz")["count"]) == 400
+    snaps = sorted(p.name for p in (out / "snapshots").glob("policy_*.pt"))
+    assert snaps[-1] == "policy_00000400.pt" and len(snaps) == 4
+
+
+@pytest.mark.xfail(strict=True, reason="the replay capacity is min(sac.buffer_size, total_steps) of the FIRST run; a "
+                   "run resumed with a larger total_steps keeps it and overwrites transitions a fresh run would keep")
+def test_resumed_run_has_the_replay_capacity_of_a_fresh_run(pretrain_dir, tmp_path):
+    out = copy_run(pretrain_dir, tmp_path)
+    resumed = Pretrainer(tiny(400), out)._resume()
+    fresh = Pretrainer(tiny(400), tmp_path / "fresh")._new_model()
+    assert resumed.replay_buffer.buffer_size == fresh.replay_buffer.buffer_size
+
+
+def test_finished_run_is_not_trained_again(pretrain_dir, tmp_path):
+    out = copy_run(pretrain_dir, tmp_path)
+    before = (out / "checkpoint" / "model.zip").read_bytes()
+    final = Pretrainer(tiny(300), out).run()
+    assert final == out / "policy.pt" and final.exists()
+    assert (out / "checkpoint" / "model.zip").read_bytes() == before
+
+
+@pytest.mark.parametrize("name, content", [
+    ("model.zip", b"not a zip file"),
+    ("replay.pkl", b"not a pickle"),
+    ("replay.pkl", b""),
+    ("state.npz", b"not numpy"),
+    ("progress.json", b"{not json"),
+])
+def test_corrupt_checkpoint_raises_artifact_error(pretrain_dir, tmp_path, name, content):
+    out = copy_run(pretrain_dir, tmp_path)
+    (out / "checkpoint" / name).write_bytes(content)
+    with pytest.raises(ArtifactError, match="corrupt"):
+        Pretrainer(tiny(400), out).run()
+
+
+def test_truncated_replay_buffer_raises_artifact_error(pretrain_dir, tmp_path):
+    out = copy_run(pretrain_dir, tmp_path)
+    path = out / "checkpoint" / "replay.pkl"
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ArtifactError, match="corrupt"):
+        Pretrainer(tiny(400), out).run()
+
+
+def test_missing_checkpoint_file_raises_artifact_error(pretrain_dir, tmp_path):
+    out = copy_run(pretrain_dir, tmp_path)
+    (out / "checkpoint" / "model.zip").unlink()
+    with pytest.raises(ArtifactError):
+        Pretrainer(tiny(400), out).run()
+
+
+def test_checkpoint_for_another_env_is_refused(pretrain_dir, tmp_path):
+    out = copy_run(pretrain_dir, tmp_path)
+    path = out / "checkpoint" / "progress.json"
+    progress = json.loads(path.read_text())
+    progress["config"]["env"] = "pushing"
+    path.write_text(json.dumps(progress))
+    with pytest.raises(ArtifactError, match="for env 'pushing'"):
+        Pretrainer(tiny(400), out).run()
+
+
+@pytest.mark.parametrize("kwargs", [{"batch_size": 0}, {"buffer_size": 0}, {"train_freq": 0},
+                                    {"gradient_steps": 0}, {"gamma": 1.0}, {"gamma": 0.0},
+                                    {"learning_rate": 0.0}])
+def test_sac_config_validation(kwargs):
+    with pytest.raises(ConfigError):
+        SACConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [{"total_steps": 0}, {"total_steps": -5}, {"checkpoint_every": 0}])
+def test_pretrain_config_validation(kwargs):
+    with pytest.raises(ConfigError):
+        PretrainConfig(**kwargs)
