@@ -204,9 +204,6 @@ def test_full_speed_command_stops_at_the_position_limit(opening_env, joint, dire
     assert worst < 1e-4  # the soft joint limit lets it in by no more than this (rad)
 
 
-@pytest.mark.xfail(strict=True, reason="observation_space bounds are exactly Q_MIN/Q_MAX, but a joint servoed onto "
-                   "its limit can settle past it (by ~1e-6 rad driving all joints at once, by up to ~1e-2 rad when a "
-                   "contact pushes), so the observation leaves the space")
 def test_observation_stays_in_space_at_joint_limits(opening_env):
     opening_env.reset(seed=1, options={"opening": 0.0})
     for _ in range(60):

@@ -142,8 +142,6 @@ def test_released_stick_skips_the_lookahead_until_something_moves(opening_env, d
     assert len(calls) == 3
 
 
-@pytest.mark.xfail(strict=True, reason="SimulatedHuman.decide's rest shortcut compares only the state, not the "
-                   "goal: after z = 0 for one goal, a new goal in the same state gets the stale z = 0")
 def test_a_new_goal_is_looked_at_afresh(opening_env, decoder_factory, make_human, monkeypatch):
     reset(opening_env)
     human = make_human(opening_env, decoder_factory(opening_env, zero=True), HumanConfig(grid=5, horizon=1))

@@ -206,8 +206,6 @@ def test_latent_config_validation(kwargs):
         LatentConfig(**kwargs)
 
 
-@pytest.mark.xfail(strict=True, reason="Decoder clips to meta['qd_limit'] as stored; its docstring promises never "
-                   "above the Panda's limits, but a file with a larger qd_limit is not capped at robot.QD_MAX")
 def test_output_is_never_above_the_pandas_limits(opening_env, decoder_factory, state):
     from ula.envs import robot
 

@@ -94,8 +94,6 @@ def test_resume_continues_instead_of_starting_over(pretrain_dir, tmp_path):
     assert snaps[-1] == "policy_00000400.pt" and len(snaps) == 4
 
 
-@pytest.mark.xfail(strict=True, reason="the replay capacity is min(sac.buffer_size, total_steps) of the FIRST run; a "
-                   "run resumed with a larger total_steps keeps it and overwrites transitions a fresh run would keep")
 def test_resumed_run_has_the_replay_capacity_of_a_fresh_run(pretrain_dir, tmp_path):
     out = copy_run(pretrain_dir, tmp_path)
     resumed = Pretrainer(tiny(400), out)._resume()

@@ -147,7 +147,7 @@ def _scene_drawn(img: np.ndarray) -> bool:
     return float((img[int(0.15 * h):int(0.85 * h), int(0.25 * w):int(0.9 * w)].sum(axis=-1) > 150).mean()) > 0.3
 
 
-@pytest.mark.slow  # ~13 s: Chromium start, WebAssembly load, a 1.5 s motion
+# ~13 s: Chromium start, WebAssembly load, a 1.5 s motion (skips without Chromium; CI installs it)
 def test_browser_shows_the_scene_and_follows_the_arm(web_session):
     exe = _chromium()
     if exe is None:
