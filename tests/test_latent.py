@@ -173,7 +173,7 @@ def test_training_reduces_the_loss(synthetic_dataset):
     assert long["train_loss"] < 0.5 * short["train_loss"]
     assert long["train_loss"] < 0.5
     assert long["pairs"] == len(synthetic_dataset)
-    assert -1.0 <= long["z_min"] <= long["z_max"] <= 1.0
+    assert all(-1.0 <= lo <= hi <= 1.0 for lo, hi in zip(long["z_p01"], long["z_p99"]))
     # The decoder reproduces the data's actions from the encoded z better than a zero action does.
     s = synthetic_dataset.observations[:200]
     a = synthetic_dataset.actions[:200]

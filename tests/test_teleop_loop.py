@@ -119,8 +119,8 @@ def test_nan_input_never_moves_the_arm(decoder, tmp_path):
 def test_decoder_with_huge_outputs_never_exceeds_a_limit(decoder, pad, tmp_path):
     meta = dict(decoder.meta)
     meta["a_std"] = [1e9] * 7  # a broken artifact: outputs of order 1e9 rad/s ...
-    meta["qd_limit"] = [1e12] * 7  # ... and its own clip does not help
     broken = Decoder(decoder.net, meta)
+    broken.qd_limit = np.full(7, 1e12)  # ... and its own clip (capped at the Panda's limits on load) disabled
     backend = hooked_backend(0.12)
     mapping = LatentMapping([broken], backend.env_id, backend.layout)
     dev = connected_gamepad()

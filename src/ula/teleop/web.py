@@ -11,7 +11,9 @@ another machine, tunnel the port over SSH: ``ssh -L PORT:localhost:PORT host``).
 from __future__ import annotations
 
 import dataclasses
+import socket
 import threading
+import time
 from typing import Any
 
 import mujoco
@@ -20,6 +22,18 @@ from ula.errors import ViewerError
 from ula.teleop.viewers import Overlay, Viewer
 
 LOOPBACK = "127.0.0.1"
+
+
+def _wait_listening(address: tuple[str, int], timeout_s: float) -> bool:
+    """Wait until a TCP connection to ``address`` succeeds (the server binds before it listens)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(address, timeout=1.0):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
 
 
 def _studio() -> Any:
@@ -130,6 +144,9 @@ class WebView(Viewer):
         if not ready.wait(20.0) or self._plugin.address is None:
             self.close()
             raise ViewerError(f"the web viewer did not start (port {self.port or '8080+'} taken?)")
+        if not _wait_listening(self._plugin.address, timeout_s=20.0):
+            self.close()
+            raise ViewerError(f"the web viewer bound {self._plugin.address} but never accepted connections")
         self._handle.sync(model, data)
 
     @property
