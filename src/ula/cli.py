@@ -5,8 +5,10 @@
     ula rollout ENV --out DIR [--policy ours|random] ...     dataset + coverage histogram
     ula train ENV --out DIR [--policy ours|random] ...       autoencoder -> DIR/decoders/<policy>.pt
     ula eval ENV --decoder FILE [--placement-seed N] ...     simulated human on unseen placements
+    ula demos ENV --kind teleop|kinesthetic --out DIR ...   scripted demonstrations -> DIR/datasets/<kind>[_sigma].h5
     ula teleop ENV --decoder FILE [--mode end-effector] ... drive the arm with a gamepad (docs/teleop.md)
     ula study metrics LOG...                                 user-study metrics of teleop session logs
+    ula reproduce --preset quick|full --out DIR ...          the paper's comparison, DIR/report.md (docs/reproduce.md)
 
 Errors print one line (``ula: error: ...``) and exit with status 2; no traceback.
 """
@@ -43,6 +45,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--decoder", type=Path, required=True, help="decoder file (.pt)")
     p.add_argument("--placement-seed", type=int, default=None, help="seed of the evaluation placements")
     p.add_argument("--placements", type=int, default=None, help="number of placements")
+    p = sub.add_parser("reproduce", help="every environment x method x seed of the paper's comparison, then a report")
+    p.add_argument("--preset", choices=("quick", "full"), default="quick", help="quick (smoke) or full (hours)")
+    p.add_argument("--out", type=Path, default=Path("runs/reproduce"), help="output directory (resumes)")
+    p.add_argument("--envs", default=None, help="comma-separated subset of the environments")
+    p.add_argument("--methods", default=None, help="comma-separated subset of the methods")
+    p.add_argument("--seeds", type=int, default=None, help="number of seeds (0..N-1)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p = sub.add_parser("demos", help="scripted Teleop / Kinesthetic demonstrations and their coverage")
+    p.add_argument("env", help="environment name (e.g. opening)")
+    p.add_argument("--kind", choices=("teleop", "kinesthetic"), required=True, help="demonstrator")
+    p.add_argument("--sigma", type=float, default=0.0, help="std of Gaussian action noise, rad/s (0, 0.01, 0.1)")
+    p.add_argument("--pairs", type=int, default=None, help="state-action pairs (default: the paper's size)")
+    p.add_argument("--seed", type=int, default=0, help="seed of participants, placements, goals and noise")
+    p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
     from ula.teleop import cli as teleop_cli
 
     teleop_cli.add_parsers(sub)
@@ -59,7 +75,18 @@ def _dispatch(args: argparse.Namespace) -> int:
         from ula.teleop import cli as teleop_cli
 
         return teleop_cli.dispatch(args)
+    if args.command == "reproduce":
+        from ula.experiments import preset, reproduce
+
+        def split(value: str | None) -> tuple[str, ...] | None:
+            return tuple(x.strip() for x in value.split(",") if x.strip()) if value else None
+
+        summary = reproduce(preset(args.preset, envs=split(args.envs), methods=split(args.methods),
+                                   seeds=args.seeds), args.out, jobs=args.jobs)
+        return 1 if summary["failed"] or summary["blocked"] else 0
     envs.env_id(args.env)  # unknown env: one clear error before any work
+    if args.command == "demos":
+        return _demos(args)
     config = load_preset(args.preset, args.env, args.seed)
     out: Path = args.out
     if args.command == "run":
@@ -82,6 +109,17 @@ def _dispatch(args: argparse.Namespace) -> int:
         path.write_text(json.dumps(result, indent=2))
         print(f"final error {result['mean_final_error'] * 100:.2f} +- {result['std_final_error'] * 100:.2f} cm, "
               f"closest {result['mean_closest_error'] * 100:.2f} cm over {result['n']} episodes -> {path}")
+    return 0
+
+
+def _demos(args: argparse.Namespace) -> int:
+    from ula import data, demos, pipeline
+
+    n = args.pairs if args.pairs is not None else demos.DEFAULT_PAIRS[args.kind]
+    dataset = demos.collect_demos(args.env, args.kind, n, seed=args.seed, sigma=args.sigma)
+    path = dataset.save(args.out / "datasets" / demos.dataset_name(args.kind, args.sigma))
+    cov = data.coverage(dataset, pipeline.coverage_edges(args.env))
+    print(f"dataset {path} ({args.kind}, sigma {args.sigma:g}):\n{data.format_coverage(cov)}")
     return 0
 
 

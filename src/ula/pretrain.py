@@ -82,6 +82,9 @@ class PretrainConfig:
     torch_threads: int = 1
     """Torch intra-op threads. Networks this small train fastest on one thread, and far slower (measured
     ~60x on 2 busy cores) when threads contend with other processes."""
+    seed_dataset: str | None = None
+    """Path of a demonstration dataset (HDF5 from ``ula demos``) whose transitions fill SAC's replay buffer
+    before training ("Ours + Teleop"), scored by the intrinsic reward in order; None: no seeding."""
 
     def __post_init__(self) -> None:
         if self.total_steps < 1:
@@ -252,6 +255,34 @@ class Pretrainer:
         model.set_random_seed(self.config.seed + int(saved["steps"]))
         return model
 
+    def seed_replay(self, model, path: Path) -> int:
+        """Fill the replay buffer with a demonstration dataset's transitions ("Ours + Teleop").
+
+        Rewards come from this run's intrinsic reward over the dataset's next states in order (which also fills
+        its kNN buffer); the reach term uses the dataset's ``/ee_to_object``. Actions are clipped to the action
+        space and scaled as SAC stores them. Returns the number of transitions added.
+        """
+        import h5py
+
+        from ula.data import Dataset
+
+        demos = Dataset.load(path)
+        if demos.env_id != envs.env_id(self.config.env) or demos.layout != self.layout:
+            raise ArtifactError(f"seed dataset {path} is for '{demos.env_id}', not '{envs.env_id(self.config.env)}' "
+                                "(or has another state layout); make one with `ula demos` for this env")
+        with h5py.File(path, "r") as f:
+            if "ee_to_object" not in f:
+                raise ArtifactError(f"seed dataset {path} has no /ee_to_object (reach term); make it with `ula demos`")
+            dist = f["ee_to_object"][:]
+        space = self.env.action_space
+        sl = slice(*self.layout.entropy_slice)
+        for i in range(len(demos)):
+            reward, _ = self.env.reward_fn(demos.next_observations[i, sl], float(dist[i]))
+            action = model.policy.scale_action(np.clip(demos.actions[i], space.low, space.high))
+            model.replay_buffer.add(demos.observations[i][None], demos.next_observations[i][None], action[None],
+                                    np.array([reward]), np.array([False]), [{}])
+        return len(demos)
+
     def run(self) -> Path:
         """Train to ``total_steps`` (resuming from the latest checkpoint); returns the final policy path."""
         import torch
@@ -261,6 +292,8 @@ class Pretrainer:
         model = self._resume()
         if model is None:
             model = self._new_model()
+            if self.config.seed_dataset is not None:
+                self.seed_replay(model, Path(self.config.seed_dataset))
         remaining = self.config.total_steps - int(model.num_timesteps)
         if remaining > 0:
             cb = _Progress(self)

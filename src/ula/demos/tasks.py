@@ -1,0 +1,249 @@
+"""Task scripts: the waypoints a demonstrator follows in each environment, derived from the env's state.
+
+A script is a generator of :class:`Phase` objects, created after the env is reset. Each phase names an
+end-effector target (a function of the current state, so a target on a moving object follows it) and when the
+phase is over: at the target (free motion), or once the object reaches its goal (contact phases, which the
+demonstrators follow in short steps). The generator runs lazily, so a later phase sees the state the earlier
+ones left. Goals are drawn from the script's generator, and recorded in :attr:`Script.goals`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ula.demos.control import ArmKinematics, Pose, rot_axis, rot_z
+from ula.envs import PandaTaskEnv, pushing
+
+UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class Phase:
+    """One segment of a demonstration.
+
+    Attributes:
+        name: what the segment does (for logs and tests).
+        target: () -> end-effector pose wanted now.
+        contact: the segment moves an object (followed in short steps, at most a few cm ahead).
+        done: () -> True once the segment's goal is met; None: done when the target is reached.
+        tol: position tolerance of "target reached", m (orientation: 0.05 rad).
+        max_steps: control steps after which the segment is given up.
+        hold: control steps with the arm still before the segment (the user lets go of the stick).
+    """
+
+    name: str
+    target: Callable[[], Pose]
+    contact: bool = False
+    done: Callable[[], bool] | None = None
+    tol: float = 0.01
+    max_steps: int = 40
+    hold: int = 0
+
+
+@dataclass
+class Script:
+    """Base of the task scripts. Subclasses implement :meth:`start_options` and :meth:`phases`."""
+
+    env: PandaTaskEnv
+    kin: ArmKinematics
+    goals: list[Any] = field(default_factory=list)
+
+    def start_options(self, rng: np.random.Generator) -> dict[str, Any]:
+        """Reset options of the episode (default: the env's own start distribution)."""
+        return {}
+
+    def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
+        raise NotImplementedError
+
+    def fixed(self, name: str, pos: np.ndarray, rot: np.ndarray, **kw: Any) -> Phase:
+        pose = (np.array(pos, dtype=np.float64), rot)
+        return Phase(name, lambda: pose, **kw)
+
+
+class OpeningScript(Script):
+    """Hook the closed fingers behind the handle (midway between the bar and the drawer front, 1 cm below the
+    bar), then pull the drawer open or push it closed to one or two goal openings."""
+
+    def _drawer(self) -> tuple[np.ndarray, np.ndarray]:
+        d, m = self.env.data, self.env.model
+        body = m.body("drawer").id
+        return d.xpos[body], d.xmat[body].reshape(3, 3)
+
+    def hook(self) -> np.ndarray:
+        m = self.env.model
+        front = m.geom("drawer_front").pos[0] - m.geom("drawer_front").size[0]
+        bar = m.site("handle").pos[0] + m.geom("handle_bar").size[0]
+        pos, rot = self._drawer()
+        return pos + rot @ np.array([0.5 * (front + bar), 0.0, m.site("handle").pos[2] - 0.01])
+
+    def opening(self) -> float:
+        return float(self.env.object_state()[0])
+
+    def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
+        rot = rot_z(self.env.placement["yaw"]) @ self.kin.home_rot
+        axis = -self._drawer()[1][:, 0]  # opening direction, toward the robot
+        o = self.opening()
+        if o < 0.04:
+            goals = [rng.uniform(0.10, 0.24)]
+            if rng.uniform() < 0.5:
+                goals.append(rng.uniform(0.0, goals[0] - 0.08))
+        elif rng.uniform() < 0.6 or o > 0.21:
+            goals = [rng.uniform(0.0, max(o - 0.06, 0.0))]
+            if rng.uniform() < 0.4:
+                goals.append(rng.uniform(goals[0] + 0.06, 0.25))
+        else:
+            goals = [rng.uniform(o + 0.04, 0.25)]
+        self.goals = [float(g) for g in goals]
+        yield self.fixed("above handle", self.hook() + 0.07 * UP, rot)
+        yield self.fixed("hook", self.hook(), rot, tol=0.006)
+        for g in self.goals:
+            yield Phase(f"drawer to {g:.3f} m", lambda g=g: (self.hook() + axis * (g - self.opening()), rot),
+                        contact=True, done=lambda g=g: abs(self.opening() - g) < 0.01, max_steps=50, hold=1)
+        yield self.fixed("lift", self.kin.pose()[0] + 0.08 * UP, rot, hold=1)
+
+
+class ScoopingScript(Script):
+    """A closed lid is scooped: fingertips under the lip, then up along the lid's arc. A raised lid is pushed
+    further open from below or pushed shut from above. Starts: closed (40 %) or raised 0.2-1.2 rad (higher
+    lids lean back beyond where a hand pointing down can push them shut)."""
+
+    R_UNDER, R_OVER = 0.22, 0.17  # m from the hinge, along the lid
+
+    def start_options(self, rng: np.random.Generator) -> dict[str, Any]:
+        return {"lid_angle": 0.0 if rng.uniform() < 0.4 else float(rng.uniform(0.2, 1.2))}
+
+    def angle(self) -> float:
+        return float(self.env.object_state()[0])
+
+    def point(self, r: float, n: float, angle: float) -> np.ndarray:
+        """World point at distance r along the lid from the hinge and n off its surface (+ above), lid at angle."""
+        d, m = self.env.data, self.env.model
+        box = m.body("box").id
+        hinge = d.xpos[m.body("lid").id]
+        c, s = np.cos(angle), np.sin(angle)
+        local = np.array([-r * c + n * s, 0.0, r * s + n * c])
+        return hinge + d.xmat[box].reshape(3, 3) @ local
+
+    def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
+        rot = rot_z(self.env.placement["yaw"]) @ self.kin.home_rot
+        a0 = self.angle()
+        if a0 < 0.1:
+            goal = float(rng.uniform(0.35, 1.5))
+            yield self.fixed("in front of the lip, above", self.point(0.30, -0.02, 0.0) + 0.07 * UP, rot)
+            yield self.fixed("in front of the lip", self.point(0.30, -0.02, 0.0), rot, tol=0.008)
+            yield self.fixed("under the lip", self.point(self.R_UNDER, -0.02, 0.0), rot, tol=0.006)
+        elif rng.uniform() < 0.5 or a0 > 1.0:  # a lid raised past 1 rad is pushed further open
+            goal = float(rng.uniform(min(a0 + 0.2, 1.6), 1.7))
+            yield self.fixed("below the lid", self.point(self.R_UNDER, -0.06, a0), rot)
+            yield self.fixed("under the lid", self.point(self.R_UNDER, -0.018, a0), rot, tol=0.006)
+        else:
+            goal = float(rng.uniform(0.0, max(a0 - 0.2, 0.0)))
+        self.goals = [goal]
+        if goal > a0:
+            yield Phase(f"scoop to {goal:.2f} rad", lambda: (self.point(self.R_UNDER, -0.01, min(
+                self.angle() + 0.25, goal + 0.05)), rot), contact=True, done=lambda: self.angle() > goal - 0.03,
+                max_steps=60)
+            yield self.fixed("back off", self.kin.pose()[0] - 0.06 * rot_z(self.env.placement["yaw"])[:, 0], rot)
+            return
+        edge = self.point(0.235, 0.0, a0)
+        high = max(edge[2], self.kin.pose()[0][2]) + 0.1
+        over = self.point(self.R_OVER, 0.07, a0)
+        yield self.fixed("up", np.array([*self.kin.pose()[0][:2], high]), rot)
+        yield self.fixed("over the lid", np.array([*over[:2], high]), rot)
+        yield self.fixed("above the lid", over, rot)
+        yield self.fixed("on the lid", self.point(self.R_OVER, 0.02, a0), rot, tol=0.008)
+        yield Phase(f"push shut to {goal:.2f} rad", lambda: (self.point(self.R_OVER, 0.005, max(
+            self.angle() - 0.25, goal - 0.05)), rot), contact=True, done=lambda: self.angle() < goal + 0.03,
+            max_steps=60)
+        yield self.fixed("lift", self.kin.pose()[0] + 0.08 * UP, rot)
+
+
+class PouringScript(Script):
+    """The cup starts upright in the hand (held by the scene's weld; no grasp is needed or modelled): carry its
+    mouth above the bowl, tilt it toward one side to a goal tilt at a goal height, and sometimes set it
+    upright again. Targets are mouth positions; the hand's target follows from the held cup's offset."""
+
+    def _mouth(self) -> np.ndarray:
+        return self.env.data.site_xpos[self.env.model.site("cup_mouth").id].copy()
+
+    def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
+        pos, rot0 = self.kin.pose()
+        offset = rot0.T @ (self._mouth() - pos)  # mouth in the hand's frame (the cup is rigidly held)
+        bowl = self.env.data.site_xpos[self.env.model.site("bowl").id].copy()
+        side = float(rng.choice([0.5 * np.pi, -0.5 * np.pi, np.pi, rng.uniform(-np.pi, np.pi)]))
+        tilt_axis = np.cross(UP, np.array([np.cos(side), np.sin(side), 0.0]))
+        tilt = float(rng.uniform(0.7, 2.0))
+        height = float(rng.uniform(0.06, 0.12)) + max(0.0, 0.1 * np.cos(tilt))
+        over = bowl + np.array([*rng.uniform(-0.03, 0.03, 2), 0.0])
+        self.goals = [{"tilt": tilt, "mouth_height": height}]
+
+        def pose(mouth: np.ndarray, angle: float) -> Pose:
+            rot = rot_axis(tilt_axis, angle) @ rot0
+            return mouth - rot @ offset, rot
+
+        yield Phase("cup over the bowl", lambda: pose(over + 0.18 * UP, 0.0))
+        yield Phase(f"pour at {tilt:.2f} rad", lambda: pose(over + height * UP, tilt), max_steps=60, hold=1)
+        if rng.uniform() < 0.6:
+            back = float(rng.uniform(0.0, 0.4))
+            self.goals.append({"tilt": back})
+            yield Phase("set upright", lambda: pose(over + 0.16 * UP, back), max_steps=50, hold=2)
+
+
+class PushingScript(Script):
+    """Put the closed fingertips behind the ball (seen from the goal) at the ball's height and push it toward a
+    goal: one of the env's three goal spots or a random spot 8-20 cm away; a second push if the first falls
+    more than 4 cm short."""
+
+    def ball(self) -> np.ndarray:
+        return self.env.object_state()[:2].copy()
+
+    def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
+        rot = self.kin.home_rot
+        b = self.ball()
+        if rng.uniform() < 0.5:
+            goal = np.array(pushing.GOAL_POSITIONS[rng.integers(3)], dtype=np.float64)
+        else:
+            ang, dist = rng.uniform(-np.pi, np.pi), rng.uniform(0.08, 0.2)
+            goal = np.clip(b + dist * np.array([np.cos(ang), np.sin(ang)]), [0.32, -0.28], [0.72, 0.28])
+        self.goals = [goal]
+        r, z = pushing.BALL_RADIUS, 0.03
+        for attempt in range(2):
+            b = self.ball()
+            if attempt and np.linalg.norm(goal - b) < 0.04:
+                return
+            direction = (goal - b) / max(np.linalg.norm(goal - b), 1e-6)
+            start = np.array([*(b - direction * (r + 0.04)), z])
+            yield self.fixed("up", np.array([*self.kin.pose()[0][:2], 0.14]), rot)
+            yield self.fixed("above the ball's back", start + 0.11 * UP, rot)
+            yield self.fixed("behind the ball", start, rot, tol=0.008)
+
+            def done(direction=direction) -> bool:
+                ball = self.ball()
+                return bool(np.linalg.norm(goal - ball) < 0.025 or (goal - ball) @ direction < 0.0)
+
+            yield Phase("push", lambda direction=direction: (np.array([*(goal - direction * (r + 0.01)), z]), rot),
+                        contact=True, done=done, max_steps=40)
+        yield self.fixed("up", self.kin.pose()[0] + 0.08 * UP, rot)
+
+
+class ReachingScript(Script):
+    """Bring the end-effector to each of the three cups' targets in a random order, pausing at each."""
+
+    def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
+        rot = self.kin.home_rot
+        order = [int(k) for k in rng.permutation(3)]
+        self.goals = order
+        for k in order:
+            site = self.env.model.site(f"cup{k + 1}").id
+            yield self.fixed(f"cup {k + 1}", self.env.data.site_xpos[site].copy(), rot, tol=0.012, hold=2)
+        yield Phase("rest", lambda: self.kin.pose(), max_steps=1, hold=2)
+
+
+SCRIPTS: dict[str, type[Script]] = {
+    "opening": OpeningScript, "pouring": PouringScript, "pushing": PushingScript, "reaching": ReachingScript,
+    "scooping": ScoopingScript,
+}

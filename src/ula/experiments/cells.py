@@ -1,0 +1,318 @@
+"""The grid of the paper's comparison and the work of each task in it.
+
+A *cell* is (environment, method, seed) -> dataset -> decoder -> evaluation -> ``result.json``. Upstream artifacts
+that several cells share are tasks of their own, made once: pre-training per (env, seed) for Ours and, on
+Reaching, for Ours + Teleop (replay buffer seeded with the Teleop demonstrations), and each demonstration dataset.
+
+Layout under the output directory::
+
+    reproduce.json                                   the resolved reproduction config
+    shared/<env>/seed<s>/ours/pretrain/              SAC on the intrinsic reward (see ula.pretrain)
+    shared/<env>/seed<s>/ours_teleop/pretrain/       the same, replay buffer seeded with Teleop demos
+    shared/<env>/seed<s>/<ours|ours_teleop>/pretrain_done.json   written when pre-training has finished
+    shared/<env>/seed<s>/demos/<method>.h5           Kinesthetic / Teleop demonstrations (ula.demos)
+    cells/<env>/<method>/seed<s>/dataset.h5          the cell's dataset (policy rollouts; demos stay in shared/)
+    cells/<env>/<method>/seed<s>/decoder.pt          the cell's decoder (ula.latent)
+    cells/<env>/<method>/seed<s>/result.json         per-episode final and closest errors: the cell is done
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ula import data, envs, latent, pipeline
+from ula.config import RunConfig, load_preset, to_dict
+from ula.errors import ConfigError
+from ula.evaluate import evaluate
+from ula.experiments.runner import write_json_atomic
+from ula.pretrain import PretrainConfig
+
+ENVIRONMENTS = ("opening", "pouring", "scooping", "pushing", "reaching")
+MAIN_ENVIRONMENTS = ("opening", "pouring", "scooping", "pushing")
+"""The paper's first comparison (Fig. 3); Reaching is its follow-up (Fig. 4)."""
+UNITS = {"opening": "m", "pouring": "m", "scooping": "rad", "pushing": "m", "reaching": "m"}
+"""Unit of each environment's state error (drawer opening, cup mouth/lip, lid angle, ball, end-effector)."""
+
+KINESTHETIC_RATIO = 23.5 / 14.0
+TELEOP_RATIO = 16.3 / 14.0
+"""Dataset sizes relative to Ours' (the paper: |D| = 14k Ours, 23.5k Kinesthetic, 16.3k Teleop)."""
+
+ROLLOUT_SEED_BASE = 500_000  # as ``ula run``: episode seeds of Ours' and the ablation's rollouts, per seed
+# collect_demos resets episode i with seed * 100_000 + i: seeds from 20 put the demonstrations at 2,000,000 and
+# above, clear of the rollouts (500,000 + 10,000 s + i) and of the evaluation episodes (1,000,000 + i).
+DEMO_SEED_BASE = 20
+
+
+@dataclass(frozen=True)
+class Method:
+    """One column of the comparison."""
+
+    key: str
+    """Name in paths and on the command line."""
+    label: str
+    """Name in the report."""
+    source: str
+    """Where the data comes from: 'policy' (pre-trained SAC snapshots), 'random' or 'demos'."""
+    demo_kind: str = ""
+    """'teleop' or 'kinesthetic' for source 'demos'."""
+    sigma: float = 0.0
+    """Std of the Gaussian noise on demonstrated actions, rad/s."""
+    envs: tuple[str, ...] = ENVIRONMENTS
+    """Environments the method runs in."""
+
+
+METHODS: dict[str, Method] = {m.key: m for m in (
+    Method("ours", "Ours", "policy"),
+    Method("kinesthetic", "Kinesthetic", "demos", "kinesthetic"),
+    Method("teleop_0", "Teleop σ=0", "demos", "teleop", 0.0),
+    Method("teleop_0.01", "Teleop σ=0.01", "demos", "teleop", 0.01),
+    Method("teleop_0.1", "Teleop σ=0.1", "demos", "teleop", 0.1),
+    Method("random", "Random (ablation)", "random"),
+    Method("ours_teleop", "Ours + Teleop", "policy", envs=("reaching",)),
+)}
+SEED_DEMOS = "teleop_0"
+"""The demonstrations Ours + Teleop seeds its replay buffer with."""
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """What ``ula reproduce`` runs."""
+
+    preset: str = "full"
+    """Name of this reproduction preset (quick, full)."""
+    run_preset: str = "default"
+    """ula.config preset (name or JSON file) giving each cell's pre-training, rollout, autoencoder and eval settings."""
+    envs: tuple[str, ...] = ENVIRONMENTS
+    """Environments of the grid."""
+    seeds: int = 5
+    """Seeds 0..seeds-1 of every cell."""
+    methods: tuple[str, ...] = tuple(METHODS)
+    """Methods of the grid."""
+    ours_pairs: int | None = None
+    """|D| of Ours, the ablation and Ours + Teleop (None: the run preset's rollout.n_pairs); demonstrations scale
+    from it in the paper's proportions."""
+    test: str = "mannwhitney"
+    """Statistical test of the claims: 'mannwhitney' or 'wilcoxon' (paired)."""
+    alpha: float = 0.05
+    """Family-wise error rate of the claims (Holm-Bonferroni)."""
+
+    def __post_init__(self) -> None:
+        for env in self.envs:
+            if env not in ENVIRONMENTS:
+                raise ConfigError(f"unknown environment '{env}'; use some of {', '.join(ENVIRONMENTS)}")
+        for m in self.methods:
+            if m not in METHODS:
+                raise ConfigError(f"unknown method '{m}'; use some of {', '.join(METHODS)}")
+        if self.seeds < 1:
+            raise ConfigError(f"seeds must be >= 1, got {self.seeds}")
+
+    def run_config(self, env: str, seed: int) -> RunConfig:
+        """The run config of one (env, seed): the run preset, no progress bars."""
+        config = load_preset(self.run_preset, env, seed)
+        return dataclasses.replace(config, pretrain=dataclasses.replace(config.pretrain, progress=False))
+
+    def n_pairs(self, method: str) -> int:
+        """|D| of a method's dataset."""
+        ours = self.ours_pairs or self.run_config(self.envs[0], 0).rollout.n_pairs
+        m = METHODS[method]
+        if m.source != "demos":
+            return ours
+        return round(ours * (KINESTHETIC_RATIO if m.demo_kind == "kinesthetic" else TELEOP_RATIO))
+
+
+PRESETS = {
+    "quick": ReproduceConfig(preset="quick", run_preset="quick", seeds=1),
+    "full": ReproduceConfig(preset="full", run_preset="default", seeds=5),
+}
+
+
+def preset(name: str, **changes: Any) -> ReproduceConfig:
+    """A reproduction preset (``quick``, ``full``) with fields replaced."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown reproduce preset '{name}'; use one of {', '.join(PRESETS)}")
+    return dataclasses.replace(PRESETS[name], **{k: v for k, v in changes.items() if v is not None})
+
+
+@dataclass(frozen=True)
+class Task:
+    """A unit of work: ``kind`` 'pretrain' (name: ours / ours_teleop), 'demos' (name: method) or 'cell'."""
+
+    kind: str
+    env: str
+    name: str
+    seed: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.kind}:{self.env}:{self.name}:seed{self.seed}"
+
+
+def grid(config: ReproduceConfig) -> list[tuple[str, str, int]]:
+    """Every (env, method, seed) cell of the config."""
+    return [(env, m, s) for env in config.envs for m in config.methods if env in METHODS[m].envs
+            for s in range(config.seeds)]
+
+
+def dependencies(task: Task) -> list[Task]:
+    """The tasks whose outputs ``task`` reads."""
+    if task.kind == "pretrain":
+        return [Task("demos", task.env, SEED_DEMOS, task.seed)] if task.name == "ours_teleop" else []
+    if task.kind == "cell":
+        m = METHODS[task.name]
+        if m.source == "policy":
+            return [Task("pretrain", task.env, task.name, task.seed)]
+        if m.source == "demos":
+            return [Task("demos", task.env, task.name, task.seed)]
+    return []
+
+
+def tasks(config: ReproduceConfig) -> dict[str, Task]:
+    """Every task the grid needs (cells and their upstream artifacts), by key."""
+    found: dict[str, Task] = {}
+    todo = [Task("cell", env, m, s) for env, m, s in grid(config)]
+    while todo:
+        task = todo.pop()
+        if task.key not in found:
+            found[task.key] = task
+            todo.extend(dependencies(task))
+
+    # Longest first: pre-training (minutes each in the full preset) and the demos it reads, then the rest.
+    def rank(t: Task) -> int:
+        return {"pretrain": 1, "demos": 0 if t.name == SEED_DEMOS else 2}.get(t.kind, 3)
+
+    return {t.key: t for t in sorted(found.values(), key=lambda t: (rank(t), t.seed, t.env, t.name))}
+
+
+def seed_dir(out: Path, env: str, seed: int) -> Path:
+    return Path(out) / "shared" / env / f"seed{seed}"
+
+
+def cell_dir(out: Path, env: str, method: str, seed: int) -> Path:
+    return Path(out) / "cells" / env / method / f"seed{seed}"
+
+
+def output(task: Task, out: Path) -> Path:
+    """The file whose existence means ``task`` is done (each is written atomically, last)."""
+    if task.kind == "pretrain":
+        return seed_dir(out, task.env, task.seed) / task.name / "pretrain_done.json"
+    if task.kind == "demos":
+        return seed_dir(out, task.env, task.seed) / "demos" / f"{task.name}.h5"
+    return cell_dir(out, task.env, task.name, task.seed) / "result.json"
+
+
+def execute(task: Task, config: ReproduceConfig, out: Path, human_threads: int | None = None) -> None:
+    """Do one task (in a worker process); its output file appears only when it has finished."""
+    if task.kind == "pretrain":
+        _pretrain(task, config, out)
+    elif task.kind == "demos":
+        _demos(task, config, out)
+    else:
+        run_cell(config, out, task.env, task.name, task.seed, human_threads)
+
+
+def _pretrain(task: Task, config: ReproduceConfig, out: Path) -> None:
+    start = time.time()
+    run = config.run_config(task.env, task.seed)
+    pre = run.pretrain
+    if task.name == "ours_teleop":
+        if "seed_dataset" not in {f.name for f in dataclasses.fields(PretrainConfig)}:
+            raise ConfigError("Ours + Teleop needs PretrainConfig.seed_dataset (replay seeding), which this ula lacks")
+        demos = output(Task("demos", task.env, SEED_DEMOS, task.seed), out)
+        pre = dataclasses.replace(pre, seed_dataset=str(demos))
+    run = dataclasses.replace(run, pretrain=pre)
+    run_dir = output(task, out).parent
+    policy = pipeline.pretrain(run, run_dir)
+    write_json_atomic(output(task, out), {"policy": str(policy), "config": to_dict(pre),
+                                          "seconds": round(time.time() - start, 1)})
+
+
+def _demos(task: Task, config: ReproduceConfig, out: Path) -> None:
+    from ula import demos  # scripted demonstrators
+
+    m = METHODS[task.name]
+    dataset = demos.collect_demos(task.env, m.demo_kind, config.n_pairs(task.name), seed=DEMO_SEED_BASE + task.seed,
+                                  sigma=m.sigma)
+    # The demo file may be completed in more than one write: finish it aside, then rename it into place.
+    path = output(task, out)
+    part = path.with_name(f".{path.name}.part")
+    dataset.save(part)
+    os.replace(part, path)
+
+
+def cell_dataset(config: ReproduceConfig, out: Path, env: str, method: str, seed: int) -> data.Dataset:
+    """The cell's dataset: demonstrations, rollouts of the pre-trained snapshots, or of the random policy."""
+    m = METHODS[method]
+    if m.source == "demos":
+        return data.Dataset.load(output(Task("demos", env, method, seed), out))
+    path = cell_dir(out, env, method, seed) / "dataset.h5"
+    if path.exists():
+        return data.Dataset.load(path)
+    run = config.run_config(env, seed)
+    n_pairs = config.n_pairs(method)
+    if m.source == "policy":
+        files = pipeline.snapshot_files(seed_dir(out, env, seed) / method, run.rollout.n_snapshots)
+        policies = [data.sac_policy(f, run.rollout.deterministic) for f in files]
+        source = {"policy": "sac-snapshots", "method": method, "files": [f.name for f in files], "seed": seed,
+                  "deterministic": run.rollout.deterministic}
+    else:
+        env_ = envs.make(env)
+        policies = [data.random_policy(env_, np.random.default_rng(seed))]
+        env_.close()
+        source = {"policy": "uniform-random", "method": method, "seed": seed}
+    dataset = data.collect(env, policies, n_pairs, seed=ROLLOUT_SEED_BASE + 10_000 * seed, source=source)
+    dataset.save(path)
+    return dataset
+
+
+def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: int,
+             human_threads: int | None = None) -> dict[str, Any]:
+    """dataset -> decoder (env's latent size) -> simulated-human evaluation -> ``result.json``; returns the result."""
+    start = time.time()
+    run = config.run_config(env, seed)
+    folder = cell_dir(out, env, method, seed)
+    dataset = cell_dataset(config, out, env, method, seed)
+    t_data = time.time()
+    decoder_path = folder / "decoder.pt"
+    env_ = envs.make(env)
+    latent_dim, qd_limit = env_.unwrapped.latent_dim, env_.unwrapped.qd_limit
+    env_.close()
+    train_loss = None
+    if decoder_path.exists():
+        decoder = latent.Decoder.load(decoder_path, env_id=envs.env_id(env))
+    else:
+        decoder, stats = latent.train(dataset, dataclasses.replace(run.latent, latent_dim=latent_dim), qd_limit)
+        decoder.save(decoder_path)
+        train_loss = stats["train_loss"]
+    t_train = time.time()
+    eval_cfg = run.eval
+    if human_threads is not None:  # identical results with any thread count; avoids oversubscribing the cores
+        eval_cfg = dataclasses.replace(eval_cfg, human=dataclasses.replace(eval_cfg.human, threads=human_threads))
+    res = evaluate(env, decoder, eval_cfg, progress=False, label=f"{env}/{method}/seed{seed}")
+    result = {
+        "env": env,
+        "method": method,
+        "label": METHODS[method].label,
+        "seed": seed,
+        "preset": config.preset,
+        "unit": UNITS[env],
+        "n_pairs": len(dataset),
+        "dataset_source": dataset.source,
+        "train_loss": train_loss if train_loss is not None else decoder.meta.get("train_loss"),
+        "metric": "final_error: |goal - final state|; closest_error: |goal - closest state| (paper's metric)",
+        "final_error": res["final_error"],
+        "closest_error": res["closest_error"],
+        "episodes": [{k: e[k] for k in ("placement", "start", "goal", "final_error", "closest_error")}
+                     for e in res["episodes"]],
+        "eval_config": to_dict(eval_cfg),
+        "seconds": {"dataset": round(t_data - start, 1), "train": round(t_train - t_data, 1),
+                    "eval": round(time.time() - t_train, 1), "total": round(time.time() - start, 1)},
+    }
+    write_json_atomic(output(Task("cell", env, method, seed), out), result)
+    return result

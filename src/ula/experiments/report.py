@@ -1,0 +1,215 @@
+"""The report of a reproduction: results table, figure, and the table of the paper's ordering claims.
+
+Claims (rows compare per-episode final state errors; "A < B" means A's errors are lower):
+
+* C1 Ours < Kinesthetic, in each of the paper's four environments (opening, pouring, scooping, pushing).
+* C2 Teleop σ=0 < Ours, in each of the four.
+* C3 Ours < Teleop σ=0.01 and Ours < Teleop σ=0.1, in each of the four.
+* C4 on Reaching: Ours is worst (every other demonstration-based method and Ours + Teleop < Ours) and
+  Ours + Teleop is best (Ours + Teleop < Kinesthetic and each Teleop).
+
+The random-policy ablation is in the results table and the figure, in no claim.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ula.experiments import stats
+from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, UNITS, ReproduceConfig, cell_dir, grid
+from ula.experiments.runner import write_json_atomic
+
+TELEOPS = ("teleop_0", "teleop_0.01", "teleop_0.1")
+CLAIMS = {
+    "C1": "Ours < Kinesthetic in every environment",
+    "C2": "Teleop σ=0 < Ours",
+    "C3": "Ours < Teleop σ=0.01 and Ours < Teleop σ=0.1",
+    "C4": "Reaching: Ours is worst and Ours + Teleop is best",
+}
+
+
+def comparisons(envs: tuple[str, ...]) -> list[stats.Comparison]:
+    """The claim rows for the environments of a run."""
+    rows = []
+    main = [e for e in MAIN_ENVIRONMENTS if e in envs]
+    rows += [stats.Comparison("C1", e, "ours", "kinesthetic") for e in main]
+    rows += [stats.Comparison("C2", e, "teleop_0", "ours") for e in main]
+    rows += [stats.Comparison("C3", e, "ours", t) for e in main for t in ("teleop_0.01", "teleop_0.1")]
+    if "reaching" in envs:
+        rows += [stats.Comparison("C4", "reaching", m, "ours") for m in ("kinesthetic", *TELEOPS, "ours_teleop")]
+        rows += [stats.Comparison("C4", "reaching", "ours_teleop", m) for m in ("kinesthetic", *TELEOPS)]
+    return rows
+
+
+def load_results(config: ReproduceConfig, out: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """The result of every finished cell of the grid, by (env, method, seed)."""
+    results = {}
+    for env, method, seed in grid(config):
+        path = cell_dir(out, env, method, seed) / "result.json"
+        if path.exists():
+            results[(env, method, seed)] = json.loads(path.read_text())
+    return results
+
+
+def samples(results: dict[tuple[str, str, int], dict[str, Any]], key: str = "final_error"
+            ) -> dict[tuple[str, str], dict[tuple[int, int], float]]:
+    """``(env, method) -> {(seed, episode index): error}`` pooled over seeds."""
+    out: dict[tuple[str, str], dict[tuple[int, int], float]] = {}
+    for (env, method, seed), res in results.items():
+        for i, err in enumerate(res[key]):
+            out.setdefault((env, method), {})[(seed, i)] = float(err)
+    return out
+
+
+def _fmt(x: float | None, digits: int = 4, unit: str = "") -> str:
+    return "–" if x is None else f"{x:.{digits}f}" + (f" {unit}" if unit else "")
+
+
+def _fmt_p(p: float | None) -> str:
+    return "–" if p is None else (f"{p:.2e}" if p < 1e-3 else f"{p:.3f}")
+
+
+def results_table(config: ReproduceConfig, results: dict) -> tuple[str, list[dict[str, Any]]]:
+    """Markdown table (mean, std, n per cell over seeds x episodes) and its rows as records."""
+    final, closest = samples(results, "final_error"), samples(results, "closest_error")
+    lines = [("| environment | method | seeds | n | final error mean | final std | closest error mean | "
+              "closest std | unit |"), "|---|---|---|---|---|---|---|---|---|"]
+    records = []
+    for env in config.envs:
+        for method in config.methods:
+            if env not in METHODS[method].envs:
+                continue
+            f = np.array(list(final.get((env, method), {}).values()))
+            c = np.array(list(closest.get((env, method), {}).values()))
+            seeds = sum(1 for (e, m, _s) in results if e == env and m == method)
+            rec = {"env": env, "method": method, "seeds": seeds, "n": len(f), "unit": UNITS[env],
+                   "final_mean": float(f.mean()) if len(f) else None,
+                   "final_std": float(f.std(ddof=1)) if len(f) > 1 else None,
+                   "closest_mean": float(c.mean()) if len(c) else None,
+                   "closest_std": float(c.std(ddof=1)) if len(c) > 1 else None}
+            records.append(rec)
+            lines.append(f"| {env} | {METHODS[method].label} | {seeds} | {rec['n']} | {_fmt(rec['final_mean'])} | "
+                         f"{_fmt(rec['final_std'])} | {_fmt(rec['closest_mean'])} | {_fmt(rec['closest_std'])} | "
+                         f"{UNITS[env]} |")
+    return "\n".join(lines), records
+
+
+def figure(records: list[dict[str, Any]], path: Path) -> Path:
+    """Final state error per environment and method (mean, error bars: standard error over seeds x episodes)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = list(dict.fromkeys(r["env"] for r in records))
+    fig, axes = plt.subplots(1, len(envs), figsize=(3.2 * len(envs), 3.6), squeeze=False)
+    colors = plt.get_cmap("tab10")
+    keys = list(METHODS)
+    for ax, env in zip(axes[0], envs):
+        rows = [r for r in records if r["env"] == env]
+        x = np.arange(len(rows))
+        means = [r["final_mean"] if r["final_mean"] is not None else 0.0 for r in rows]
+        sems = [(r["final_std"] or 0.0) / np.sqrt(r["n"]) if r["n"] else 0.0 for r in rows]
+        ax.bar(x, means, yerr=sems, capsize=3, color=[colors(keys.index(r["method"])) for r in rows])
+        ax.set_xticks(x, [METHODS[r["method"]].label for r in rows], rotation=60, ha="right", fontsize=7)
+        ax.set_title(env)
+        ax.set_ylabel(f"final state error ({UNITS[env]})")
+        for xi, r in zip(x, rows):
+            if r["n"] == 0:
+                ax.text(xi, 0, "n/a", ha="center", va="bottom", fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def claims_table(rows: list[stats.RowResult]) -> tuple[str, str]:
+    """Markdown tables of the claim rows and of the claims they make up."""
+    lines = [("| claim | environment | comparison (A < B) | mean A | mean B | n A | n B | p (A<B) | Holm p (A<B) | "
+              "p (A>B) | Holm p (A>B) | verdict |"), "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        c = r.comparison
+        unit = UNITS[c.env]
+        verdict = r.verdict + (f" ({r.note})" if r.note else "")
+        lines.append(f"| {c.claim} | {c.env} | {METHODS[c.better].label} < {METHODS[c.worse].label} | "
+                     f"{_fmt(r.mean_better, unit=unit)} | {_fmt(r.mean_worse, unit=unit)} | {r.n_better} | {r.n_worse} | "
+                     f"{_fmt_p(r.p_less)} | {_fmt_p(r.p_less_adj)} | {_fmt_p(r.p_greater)} | "
+                     f"{_fmt_p(r.p_greater_adj)} | **{verdict}** |")
+    summary = ["| claim | statement | rows | holds | does not hold | inconclusive | verdict |",
+               "|---|---|---|---|---|---|---|"]
+    for cid, text in CLAIMS.items():
+        vs = [r.verdict for r in rows if r.comparison.claim == cid]
+        v = stats.claim_verdict(vs) if vs else "not tested (environment not in this run)"
+        summary.append(f"| {cid} | {text} | {len(vs)} | {vs.count(stats.HOLDS)} | {vs.count(stats.FAILS)} | "
+                       f"{vs.count(stats.INCONCLUSIVE)} | **{v}** |")
+    return "\n".join(lines), "\n".join(summary)
+
+
+def write(config: ReproduceConfig, out: Path, run_info: dict[str, Any]) -> Path:
+    """Write ``out/report.md``, ``out/final_error.png`` and ``out/claims.json``; returns the report's path."""
+    out = Path(out)
+    results = load_results(config, out)
+    table, records = results_table(config, results)
+    fig_path = figure(records, out / "final_error.png")
+    rows = stats.judge_rows(comparisons(config.envs), samples(results), config.test, config.alpha)
+    claims, summary = claims_table(rows)
+    missing = [f"{e}/{m}/seed{s}" for e, m, s in grid(config) if (e, m, s) not in results]
+    compute = sum(r["seconds"]["total"] for r in results.values())
+    history = "; ".join(f"{h['started']}: {h['wall_s']} s / {h['done']}" for h in run_info.get("history", []))
+    text = f"""# Reproduction: latent actions without demonstrations vs. demonstrations
+
+Preset **{config.preset}** (cell settings: ula.config preset `{config.run_preset}`), environments
+{', '.join(config.envs)}, seeds 0..{config.seeds - 1}, |D| = {config.n_pairs('ours')} (Ours, ablation,
+Ours + Teleop), {config.n_pairs('kinesthetic')} (Kinesthetic), {config.n_pairs('teleop_0')} (Teleop).
+
+**Wall time of this run:** {run_info['wall_s']:.1f} s with {run_info['jobs']} worker process(es);
+tasks computed now: {run_info['done']}, cached from earlier runs: {run_info['cached']}, failed:
+{run_info['failed']}, blocked: {run_info['blocked']}. Cell compute time recorded in the results (dataset + decoder +
+evaluation, summed over cells, excluding pre-training and demonstrations): {compute:.1f} s.
+All runs in this directory (start: wall time / tasks computed): {history}.
+
+## Results
+
+Errors over seeds x evaluation episodes (n = seeds x placements x starts x goals): *final* = |goal - final
+state|, *closest* = |goal - closest state reached| (the paper's metric). Units per environment (m or rad).
+
+{table}
+
+![final state error](final_error.png)
+
+Figure: mean final state error per environment and method; error bars are the standard error of the mean over
+seeds x episodes.
+
+## Claims
+
+Test: {stats.TEST_DESCRIPTIONS[config.test]}. Each row has two one-sided p-values; each family is corrected with
+Holm-Bonferroni across all {sum(r.p_less is not None for r in rows)} tested rows (family-wise α = {config.alpha}).
+A row **holds** when Holm p (A<B) < α, **does not hold** when Holm p (A>B) < α (the opposite ordering is
+significant), and is **inconclusive** otherwise or without data. A claim holds when all its rows hold and does
+not hold when any row does not. C1-C3 are tested in the paper's four environments (Reaching is the follow-up,
+C4); C4's "Ours is worst" compares Ours with the demonstration-based methods and Ours + Teleop, not with the
+random-policy ablation.
+
+{summary}
+
+{claims}
+"""
+    if missing:
+        text += f"\n## Missing cells\n\n{len(missing)} cell(s) have no result: {', '.join(missing)}.\n"
+    if run_info.get("errors"):
+        text += "\n## Errors\n\n" + "\n".join(f"- `{k}`: {v}" for k, v in run_info["errors"].items()) + "\n"
+    path = out / "report.md"
+    tmp = out / ".report.md.tmp"
+    tmp.write_text(text)
+    tmp.replace(path)
+    claims_json = [{**r.comparison.__dict__, **{k: v for k, v in r.__dict__.items() if k != "comparison"}}
+                   for r in rows]
+    write_json_atomic(out / "claims.json", {"rows": claims_json, "table": records, "figure": fig_path.name})
+    return path

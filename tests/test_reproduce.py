@@ -1,0 +1,218 @@
+"""``ula reproduce``: claim statistics on hand-made numbers, the task cache, and quick-preset smoke runs."""
+
+from __future__ import annotations
+
+import functools
+import json
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from ula.cli import main as cli_main
+from ula.errors import ConfigError
+from ula.experiments import cells, preset, report, reproduce, stats
+from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, TaskGraph, write_json_atomic
+
+# ----- statistics -------------------------------------------------------------------------------------------
+
+
+def test_holm_by_hand():
+    # m = 3 tested: sorted 0.01, 0.03, 0.04 -> 3 * 0.01 = 0.03, 2 * 0.03 = 0.06, max(0.06, 1 * 0.04) = 0.06
+    adj = stats.holm([0.01, 0.04, 0.03, None])
+    assert adj[:3] == pytest.approx([0.03, 0.06, 0.06]) and adj[3] is None
+    # sorted 0.001, 0.02, 0.5 -> 0.003, 0.04, 0.5
+    assert stats.holm([0.02, 0.001, 0.5]) == pytest.approx([0.04, 0.003, 0.5])
+    # capped at 1 and monotone: 2 * 0.6 = 1.2 -> 1, then max(1, 0.7) = 1
+    assert stats.holm([0.6, 0.7]) == pytest.approx([1.0, 1.0])
+    assert stats.holm([]) == []
+
+
+def test_one_sided_mann_whitney_exact_values():
+    # Five values all below five others: exact P(U = 0) = 1 / C(10, 5) = 1 / 252.
+    p_less, p_greater = stats.one_sided_p([0, 1, 2, 3, 4], [10, 11, 12, 13, 14])
+    assert p_less == pytest.approx(1 / 252)
+    assert p_greater == pytest.approx(1.0)
+    assert stats.one_sided_p([1.0, 1.0], [1.0, 1.0, 1.0]) == (1.0, 1.0)  # all tied: no evidence
+
+
+def test_one_sided_wilcoxon_paired():
+    # Six matched pairs, every difference negative with distinct sizes: exact P = 1 / 2^6.
+    a = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    b = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    p_less, p_greater = stats.one_sided_p(a, b, "wilcoxon")
+    assert p_less == pytest.approx(1 / 64)
+    assert p_greater == pytest.approx(1.0)
+    assert stats.one_sided_p(b, b, "wilcoxon") == (1.0, 1.0)
+    with pytest.raises(ConfigError):
+        stats.one_sided_p(a, b[:3], "wilcoxon")
+    with pytest.raises(ConfigError):
+        stats.one_sided_p(a, b, "t-test")
+
+
+def _sample(values, seed=0):
+    return {(seed, i): float(v) for i, v in enumerate(values)}
+
+
+def test_verdicts_holds_fails_inconclusive_and_holm():
+    low, high = [0, 1, 2, 3, 4], [10, 11, 12, 13, 14]
+    samples = {
+        ("opening", "ours"): _sample(low),
+        ("opening", "kinesthetic"): _sample(high),  # C1 holds: p = 1/252, Holm x3 (3 tested rows) = 0.0119
+        ("opening", "teleop_0"): _sample(high),  # C2 (teleop_0 < ours) reversed: does not hold
+        ("opening", "teleop_0.01"): _sample([0.5, 1.5, 2.5, 3.5, 4.5]),  # interleaved: inconclusive
+    }
+    comps = [stats.Comparison("C1", "opening", "ours", "kinesthetic"),
+             stats.Comparison("C2", "opening", "teleop_0", "ours"),
+             stats.Comparison("C3", "opening", "ours", "teleop_0.01"),
+             stats.Comparison("C3", "opening", "ours", "teleop_0.1")]  # no data: inconclusive, not in the family
+    rows = stats.judge_rows(comps, samples)
+    c1, c2, c3a, c3b = rows
+    assert c1.p_less == pytest.approx(1 / 252) and c1.p_less_adj == pytest.approx(3 / 252)
+    assert c1.verdict == stats.HOLDS
+    assert c2.p_greater == pytest.approx(1 / 252) and c2.p_greater_adj == pytest.approx(3 / 252)
+    assert c2.verdict == stats.FAILS
+    assert c3a.verdict == stats.INCONCLUSIVE and c3a.p_less_adj > 0.05
+    assert c3b.verdict == stats.INCONCLUSIVE and c3b.p_less is None and "no data" in c3b.note
+    assert c1.mean_better == pytest.approx(2.0) and c1.mean_worse == pytest.approx(12.0) and c1.n_better == 5
+    # With m = 3, a smallest raw p of 0.0198 is corrected to 0.0594: it passes alone, not after Holm
+    assert stats.verdict(3 * 0.0198, None) == stats.INCONCLUSIVE and stats.verdict(0.0198, None) == stats.HOLDS
+
+
+def test_claim_verdicts():
+    assert stats.claim_verdict([stats.HOLDS, stats.HOLDS]) == stats.HOLDS
+    assert stats.claim_verdict([stats.HOLDS, stats.INCONCLUSIVE]) == stats.INCONCLUSIVE
+    assert stats.claim_verdict([stats.HOLDS, stats.FAILS, stats.INCONCLUSIVE]) == stats.FAILS
+    assert stats.claim_verdict([]) == stats.INCONCLUSIVE
+
+
+def test_claim_rows_cover_the_paper():
+    rows = report.comparisons(cells.ENVIRONMENTS)
+    by_claim = {c: [r for r in rows if r.claim == c] for c in report.CLAIMS}
+    assert [r.env for r in by_claim["C1"]] == list(cells.MAIN_ENVIRONMENTS)
+    assert len(by_claim["C3"]) == 8 and len(by_claim["C4"]) == 9
+    assert all(r.env == "reaching" for r in by_claim["C4"])
+    assert report.comparisons(("opening",))[-1].claim == "C3"  # no Reaching: no C4 rows
+
+
+def test_grid_and_shared_tasks():
+    config = preset("full")
+    assert config.seeds >= 5
+    assert len(cells.grid(config)) == 5 * (4 * 6 + 7)
+    assert (config.n_pairs("ours"), config.n_pairs("kinesthetic"), config.n_pairs("teleop_0")) == (14000, 23500, 16300)
+    tasks = cells.tasks(config)
+    # Pre-training once per (env, seed) for Ours, once on Reaching for Ours + Teleop; one demo set per method.
+    assert sum(t.kind == "pretrain" for t in tasks.values()) == 5 * 5 + 5
+    assert sum(t.kind == "demos" for t in tasks.values()) == 5 * 5 * 4
+    seeded = tasks["pretrain:reaching:ours_teleop:seed0"]
+    assert [d.key for d in cells.dependencies(seeded)] == ["demos:reaching:teleop_0:seed0"]
+    with pytest.raises(ConfigError):
+        preset("quick", envs=("kitchen",))
+
+
+# ----- cache and atomic outputs ----------------------------------------------------------------------------
+
+
+def _write_task(task: str, folder: Path, calls: Path) -> None:
+    with open(calls, "a") as f:
+        f.write(task + "\n")
+    if task == "bad":
+        raise RuntimeError("boom")
+    write_json_atomic(folder / f"{task}.json", {"task": task})
+
+
+def _graph(folder: Path, calls: Path) -> TaskGraph:
+    deps = {"a": [], "b": ["a"], "c": ["b"], "bad": [], "after_bad": ["bad"]}
+    return TaskGraph(tasks={k: k for k in deps}, deps=lambda t: deps[t], output=lambda t: folder / f"{t}.json",
+                     work=functools.partial(_write_task, folder=folder, calls=calls))
+
+
+def test_second_run_skips_finished_tasks(tmp_path):
+    calls = tmp_path / "calls.txt"
+    first = _graph(tmp_path, calls).run(jobs=1, log=lambda _: None)
+    assert calls.read_text().split() == ["a", "bad", "b", "c"]  # each after its dependency
+    assert {k: o.status for k, o in first.items()} == {"a": DONE, "b": DONE, "c": DONE, "bad": FAILED,
+                                                         "after_bad": BLOCKED}
+    calls.unlink()
+    second = _graph(tmp_path, calls).run(jobs=1, log=lambda _: None)
+    assert calls.read_text().split() == ["bad"]  # only the failed task is tried again
+    assert all(second[k].status == CACHED for k in "abc")
+
+
+KILL_SCRIPT = """
+import json, os, signal, sys
+from pathlib import Path
+from ula.experiments.runner import TaskGraph, write_json_atomic
+folder = Path(sys.argv[1])
+def work(task):
+    write_json_atomic(folder / "first.json", {"ok": 1}) if task == "first" else None
+    if task == "second":
+        # killed while the document is being written: after some bytes are out, before the rename
+        json.JSONEncoder.default = lambda self, o: os.kill(os.getpid(), signal.SIGKILL)
+        write_json_atomic(folder / "second.json", {"final_error": [0.1] * 5000, "late": object()})
+TaskGraph(tasks={"first": "first", "second": "second"}, deps=lambda t: ["first"] if t == "second" else [],
+          output=lambda t: folder / f"{t}.json", work=work).run(jobs=1)
+"""
+
+
+def test_killed_task_leaves_no_half_written_result_and_resumes(tmp_path):
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(KILL_SCRIPT), str(tmp_path)], check=False,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -9, proc.stderr
+    assert json.loads((tmp_path / "first.json").read_text()) == {"ok": 1}
+    assert not (tmp_path / "second.json").exists()
+    partial = list(tmp_path.glob(".second.json.*.tmp"))
+    assert partial and partial[0].stat().st_size > 0  # the kill came mid-write
+    calls = tmp_path / "calls.txt"
+    outcome = TaskGraph(tasks={"first": "first", "second": "second"}, deps=lambda t: [],
+                        output=lambda t: tmp_path / f"{t}.json",
+                        work=functools.partial(_write_task, folder=tmp_path, calls=calls)).run(jobs=1)
+    assert outcome["first"].status == CACHED and outcome["second"].status == DONE
+    assert json.loads((tmp_path / "second.json").read_text()) == {"task": "second"}
+
+
+def test_write_json_atomic_failure_leaves_nothing(tmp_path):
+    with pytest.raises(TypeError):
+        write_json_atomic(tmp_path / "r.json", {"a": [1.0] * 1000, "b": object()})
+    assert list(tmp_path.iterdir()) == []
+
+
+# ----- quick-preset smoke runs ------------------------------------------------------------------------------
+
+
+def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys):
+    out = tmp_path / "repro"
+    args = ["reproduce", "--preset", "quick", "--out", str(out), "--envs", "opening", "--methods", "ours,random",
+            "--seeds", "1", "--jobs", "2"]
+    assert cli_main(args) == 0
+    text = (out / "report.md").read_text()
+    assert (out / "final_error.png").stat().st_size > 1000
+    assert "| opening | Ours | 1 | 6 |" in text and "Random (ablation)" in text
+    assert "Wall time of this run" in text and "Holm" in text and "| C1 |" in text
+    result = json.loads((out / "cells" / "opening" / "ours" / "seed0" / "result.json").read_text())
+    assert len(result["final_error"]) == len(result["closest_error"]) == 6 and result["unit"] == "m"
+    assert (out / "shared" / "opening" / "seed0" / "ours" / "pretrain_done.json").exists()
+    capsys.readouterr()
+    start = time.time()
+    summary = reproduce(preset("quick", envs=("opening",), methods=("ours", "random")), out, jobs=1)
+    assert summary["done"] == 0 and summary["cached"] == 3  # one pre-training, two cells
+    assert time.time() - start < 10
+    with pytest.raises(ConfigError, match="another --out"):
+        reproduce(preset("full", envs=("opening",)), out, jobs=1)
+
+
+def test_quick_all_methods_on_reaching(tmp_path):
+    demos = pytest.importorskip("ula.demos")
+    if not hasattr(demos, "collect_demos"):
+        pytest.skip("ula.demos.collect_demos is not available")
+    out = tmp_path / "repro"
+    summary = reproduce(preset("quick", envs=("reaching",)), out, jobs=1, log=lambda _: None)
+    assert summary["failed"] == 0 and summary["blocked"] == 0
+    claims = json.loads((out / "claims.json").read_text())
+    assert [r["claim"] for r in claims["rows"]] == ["C4"] * 9
+    assert all(r["verdict"] in (stats.HOLDS, stats.FAILS, stats.INCONCLUSIVE) for r in claims["rows"])
+    text = (out / "report.md").read_text()
+    assert "Ours + Teleop" in text and "Kinesthetic" in text
