@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -52,7 +53,7 @@ def one_session(decoder: Decoder, viewer: Viewer, seconds: float, browser: bool)
     if browser and getattr(viewer, "url", None) and shutil.which("chromium"):
         profile = tempfile.mkdtemp(prefix="ula-bench-")
         chrome = subprocess.Popen(["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={profile}", viewer.url],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         time.sleep(6.0)  # page load and WebAssembly start, before timing begins
     try:
         cpu0 = time.process_time()
@@ -61,7 +62,7 @@ def one_session(decoder: Decoder, viewer: Viewer, seconds: float, browser: bool)
     finally:
         viewer.close()
         if chrome is not None:
-            chrome.terminate()
+            os.killpg(chrome.pid, signal.SIGKILL)  # with its GPU and renderer children
             chrome.wait(10)
             shutil.rmtree(profile, ignore_errors=True)
         env.close()
