@@ -82,21 +82,8 @@ class ArmKinematics:
         Joints that would enter their limit margin within one control period are locked and the rest solve
         again (a joystick user's hand keeps its direction while a joint rests at its limit).
         """
-        jac, q, dt = self.jacobian(), self.env.joint_positions(), self.env.control_dt
-        active = np.ones(robot.N_JOINTS, dtype=bool)
-        qd = np.zeros(robot.N_JOINTS)
-        for _ in range(robot.N_JOINTS):
-            ja = jac[:, active]
-            qd = np.zeros(robot.N_JOINTS)
-            qd[active] = ja.T @ np.linalg.solve(ja @ ja.T + damping**2 * np.eye(6), twist)
-            nxt = q + qd * dt
-            hits = active & (((nxt > robot.Q_MAX - margin) & (qd > 0)) | ((nxt < robot.Q_MIN + margin) & (qd < 0)))
-            if not hits.any():
-                break
-            active &= ~hits
-            if not active.any():
-                return np.zeros(robot.N_JOINTS)
-        return qd
+        return robot.twist_to_joint_velocity(self.jacobian(), twist, self.env.joint_positions(),
+                                             self.env.control_dt, damping, margin)
 
     def ik(self, target: Pose, q0: np.ndarray, weights: np.ndarray, posture: np.ndarray,
            posture_gain: float = 0.1, rot_weight: float = 1.0, iters: int = 40, free_yaw: bool = False

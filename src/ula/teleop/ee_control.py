@@ -73,22 +73,7 @@ def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, c
         q: (7,) joint positions, rad.
         config: damping, limit margin and look-ahead.
     """
-    active = np.ones(robot.N_JOINTS, dtype=bool)
-    qd = np.zeros(robot.N_JOINTS)
-    lam2 = config.damping**2
-    for _ in range(robot.N_JOINTS):
-        ja = jac[:, active]
-        qd = np.zeros(robot.N_JOINTS)
-        qd[active] = ja.T @ np.linalg.solve(ja @ ja.T + lam2 * np.eye(6), twist)
-        nxt = q + qd * config.dt
-        hits = active & (((nxt > robot.Q_MAX - config.limit_margin) & (qd > 0))
-                         | ((nxt < robot.Q_MIN + config.limit_margin) & (qd < 0)))
-        if not hits.any():
-            break
-        active &= ~hits
-        if not active.any():
-            return np.zeros(robot.N_JOINTS)
-    return qd
+    return robot.twist_to_joint_velocity(jac, twist, q, config.dt, config.damping, config.limit_margin)
 
 
 class EndEffectorMapping(Mapping):
