@@ -15,7 +15,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from ula import envs
-from ula.envs import scene_spec
+from ula.envs import scene_env, scene_spec
 from ula.errors import EnvironmentSpecError
 
 DOOR = Path(__file__).resolve().parents[1] / "examples" / "scenes" / "door"
@@ -147,8 +147,8 @@ def test_json_spec_and_free_joint_objects(tmp_path):
 
 
 def test_scene_files_are_written_once_per_content(door_copy):
-    a = scene_spec.load_spec(DOOR)
-    b = scene_spec.load_spec(DOOR)
+    a = scene_env.load_spec(DOOR)
+    b = scene_env.load_spec(DOOR)
     assert a.scene_xml == b.scene_xml and a.scene_xml.is_file()
     assert mujoco.MjModel.from_xml_path(str(a.scene_xml)).nu == 8  # 7 arm joints + the gripper
 

@@ -6,7 +6,7 @@ import os
 
 import gymnasium as gym
 
-from ula.envs import scene_spec
+from ula.envs import scene_env, scene_spec
 from ula.envs.base import PandaTaskEnv, StateLayout
 from ula.envs.opening import OpeningEnv
 from ula.envs.pouring import PouringEnv
@@ -32,7 +32,7 @@ for _name, _id in ENVIRONMENTS.items():
 
 def env_id(name: str | os.PathLike) -> str:
     """Gymnasium id of a task name such as ``"opening"``, or of a user scene given by the path of its directory or
-    spec file (registered on first use, see :mod:`ula.envs.scene_spec`); raises if neither."""
+    spec file (registered on first use, see :mod:`ula.envs.scene_env`); raises if neither."""
     name = str(name)
     key = name.lower()
     if key in ENVIRONMENTS:
@@ -42,7 +42,7 @@ def env_id(name: str | os.PathLike) -> str:
     if name in gym.registry and name.startswith(scene_spec.ID_PREFIX):
         return name  # a user scene registered earlier in this process
     if scene_spec.looks_like_scene(name):
-        return scene_spec.register(name)
+        return scene_env.register(name)
     known = ", ".join(sorted(ENVIRONMENTS))
     raise EnvironmentSpecError(f"unknown environment '{name}'; known environments: {known}; or give the path of a "
                                "scene directory or spec file (docs/environments.md)")
