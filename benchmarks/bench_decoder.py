@@ -23,26 +23,13 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
+from timing import interleaved
 
 from ula import envs, latent
 from ula.data import Dataset
 from ula.human import HumanConfig, SimulatedHuman, latent_grid
 
 HUMANS = ((21, 2), (11, 1), (HumanConfig().grid, HumanConfig().horizon))  # (grid, horizon); last: the default
-
-
-def interleaved(contenders: dict[str, Callable[[], None]], rounds: int, per_round: dict[str, int]
-                ) -> dict[str, np.ndarray]:
-    times: dict[str, list[float]] = {k: [] for k in contenders}
-    names = list(contenders)
-    for r in range(rounds):
-        for name in names[r % len(names):] + names[: r % len(names)]:
-            fn = contenders[name]
-            for _ in range(per_round[name]):
-                t0 = time.perf_counter()
-                fn()
-                times[name].append(time.perf_counter() - t0)
-    return {k: np.array(v) for k, v in times.items()}
 
 
 def small_decoder(env) -> latent.Decoder:

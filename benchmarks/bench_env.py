@@ -21,24 +21,11 @@ from collections.abc import Callable
 
 import mujoco
 import numpy as np
+from timing import interleaved
 
 from ula import envs
 from ula.pretrain import PretrainConfig, make_training_env
 from ula.reward import IntrinsicReward, RewardConfig
-
-
-def interleaved(contenders: dict[str, Callable[[], None]], rounds: int, per_round: int) -> dict[str, np.ndarray]:
-    """Per-call seconds of each contender, measured in alternating blocks."""
-    times: dict[str, list[float]] = {k: [] for k in contenders}
-    names = list(contenders)
-    for r in range(rounds):
-        for name in names[r % len(names):] + names[: r % len(names)]:
-            fn = contenders[name]
-            for _ in range(per_round):
-                t0 = time.perf_counter()
-                fn()
-                times[name].append(time.perf_counter() - t0)
-    return {k: np.array(v) for k, v in times.items()}
 
 
 def stepper(env, rng: np.random.Generator, horizon: int) -> Callable[[], None]:

@@ -15,19 +15,10 @@ from gymnasium.utils.env_checker import check_env
 from ula import envs
 from ula.envs import opening, robot
 from ula.errors import EnvironmentSpecError, UlaError
+from helpers import random_rollout
 
 ENV_NAMES = sorted(envs.ENVIRONMENTS)
 SCENES = sorted(robot.ASSETS.glob("*.xml"))
-
-
-def rollout(env: gym.Env, seed: int, n_steps: int, options: dict | None = None) -> np.ndarray:
-    obs, _ = env.reset(seed=seed, options=options)
-    rng = np.random.default_rng(seed)
-    out = [obs]
-    for _ in range(n_steps):
-        obs, *_ = env.step(rng.uniform(env.action_space.low, env.action_space.high))
-        out.append(obs)
-    return np.array(out)
 
 
 # ----- Gymnasium API -----
@@ -83,11 +74,11 @@ def test_observations_shape_dtype_finite(name):
 @pytest.mark.parametrize("name", ENV_NAMES)
 def test_seeded_determinism(name):
     a, b = envs.make(name), envs.make(name)
-    np.testing.assert_array_equal(rollout(a, seed=7, n_steps=30), rollout(b, seed=7, n_steps=30))
+    np.testing.assert_array_equal(random_rollout(a, seed=7, n_steps=30), random_rollout(b, seed=7, n_steps=30))
     # Reusing one env after other episodes gives the same episode again.
-    rollout(a, seed=8, n_steps=5)
-    np.testing.assert_array_equal(rollout(a, seed=7, n_steps=30), rollout(b, seed=7, n_steps=30))
-    assert not np.array_equal(rollout(a, seed=7, n_steps=5), rollout(b, seed=9, n_steps=5))
+    random_rollout(a, seed=8, n_steps=5)
+    np.testing.assert_array_equal(random_rollout(a, seed=7, n_steps=30), random_rollout(b, seed=7, n_steps=30))
+    assert not np.array_equal(random_rollout(a, seed=7, n_steps=5), random_rollout(b, seed=9, n_steps=5))
     a.close(), b.close()
 
 
@@ -98,7 +89,7 @@ def test_random_actions_raise_no_mujoco_warning(name, seed):
     env = envs.make(name)
     base = env.unwrapped
     n_steps = 2 * round(1.0 / base.control_dt)  # 2 s of simulated time
-    rollout(env, seed=seed, n_steps=n_steps)
+    random_rollout(env, seed=seed, n_steps=n_steps)
     assert base.data.time >= 1.0
     assert base.data.warning.number.sum() == 0, {
         mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(base.data.warning.number) if n}
@@ -330,7 +321,7 @@ def test_gripper_option_moves_the_fingers(opening_env):
 
 def test_physics_state_round_trips(opening_env):
     base = opening_env.unwrapped
-    rollout(opening_env, seed=0, n_steps=3)
+    random_rollout(opening_env, seed=0, n_steps=3)
     state = base.physics_state()
     data = mujoco.MjData(base.model)
     mujoco.mj_setState(base.model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)

@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 from ula import envs
 from ula.envs import pouring, pushing, reaching, robot, scooping
 from ula.errors import EnvironmentSpecError
+from helpers import random_rollout
 
 NEW = {"pouring": pouring, "scooping": scooping, "pushing": pushing, "reaching": reaching}
 LATENT = {"pouring": 1, "scooping": 1, "pushing": 2, "reaching": 1}
@@ -20,16 +21,6 @@ LATENT = {"pouring": 1, "scooping": 1, "pushing": 2, "reaching": 1}
 @pytest.fixture(params=sorted(NEW))
 def name(request) -> str:
     return request.param
-
-
-def random_steps(env, seed: int, n: int) -> np.ndarray:
-    obs, _ = env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    out = [obs]
-    for _ in range(n):
-        obs, *_ = env.step(rng.uniform(env.action_space.low, env.action_space.high))
-        out.append(obs)
-    return np.array(out)
 
 
 # ----- the interface every task shares -----
@@ -84,12 +75,12 @@ def test_placements_are_seeded_and_stay_in_their_ranges(name):
 
 def test_one_second_of_random_actions_raises_no_warning_and_is_deterministic(name):
     a, b = envs.make(name), envs.make(name)
-    ta = random_steps(a, seed=2, n=12)
+    ta = random_rollout(a, seed=2, n_steps=12)
     base = a.unwrapped
     assert base.data.time >= 1.0
     assert base.data.warning.number.sum() == 0, {
         mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(base.data.warning.number) if n}
-    np.testing.assert_array_equal(ta, random_steps(b, seed=2, n=12))
+    np.testing.assert_array_equal(ta, random_rollout(b, seed=2, n_steps=12))
     assert np.all(np.isfinite(ta))
     a.close(), b.close()
 
@@ -206,7 +197,7 @@ def test_reaching_error_is_the_distance_to_each_cup_target():
     base = env.unwrapped
     err = slice(*base.layout.error_slice)
     for seed in range(4):
-        obs = random_steps(env, seed=seed, n=5)[-1]
+        obs = random_rollout(env, seed=seed, n_steps=5)[-1]
         ee = base.ee_position()
         for goal, cup in zip(base.goals(), reaching.CUPS):
             distance = np.linalg.norm(obs[err] - goal)

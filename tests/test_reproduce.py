@@ -205,9 +205,6 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys):
 
 
 def test_quick_all_methods_on_reaching(tmp_path):
-    demos = pytest.importorskip("ula.demos")
-    if not hasattr(demos, "collect_demos"):
-        pytest.skip("ula.demos.collect_demos is not available")
     out = tmp_path / "repro"
     summary = reproduce(preset("quick", envs=("reaching",)), out, jobs=1, log=lambda _: None)
     assert summary["failed"] == 0 and summary["blocked"] == 0
