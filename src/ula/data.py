@@ -160,7 +160,7 @@ def collect(env_name: str, policies: list[Policy], n_pairs: int, seed: int, sour
             done = False
             while not done:
                 action = policy(obs)
-                sent = env.unwrapped.apply_command(action)  # record exactly what the arm receives
+                sent = env.unwrapped.guard(action)  # record exactly what the arm receives
                 nxt, _, terminated, truncated, _ = env.step(sent)
                 obs_l.append(obs), act_l.append(sent), next_l.append(nxt), ep_l.append(episode)
                 obs, done = nxt, terminated or truncated

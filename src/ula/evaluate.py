@@ -51,7 +51,6 @@ def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool
     """
     env = envs.make(env_name)
     base = env.unwrapped
-    decoder.check_env(env.spec.id, base.layout)
     human = SimulatedHuman(base, decoder, config.human)
     episodes = []
     cases = [(p, s, g) for p in placements(env_name, config.n_placements, config.placement_seed)
