@@ -56,8 +56,8 @@ class PandaTaskEnv(gym.Env):
     """Base class of the Panda tasks. Subclasses describe the scene and the objects.
 
     Subclasses set :attr:`scene_xml`, :attr:`object_names`, :attr:`entropy_names`, :attr:`error_names`,
-    :attr:`contact_sites` and implement :meth:`sample_placement`, :meth:`apply_placement`,
-    :meth:`reset_objects` and :meth:`object_state`.
+    :attr:`contact_sites`, :attr:`placement_range`, :attr:`placement_body` and implement :meth:`reset_objects`
+    and :meth:`object_state` (and :meth:`apply_placement` where a placement is more than one body's pose).
 
     Args:
         control_hz: decision rate; physics runs ``1 / (control_hz * timestep)`` steps in between.
@@ -74,6 +74,10 @@ class PandaTaskEnv(gym.Env):
     error_names: tuple[str, ...] = ()
     contact_sites: tuple[str, ...] = ()
     latent_dim: int = 1
+    placement_range: dict[str, tuple[float, float]] = {}
+    """p(M): uniform range per placement key ('x', 'y' in m, 'yaw' in rad), drawn per episode."""
+    placement_body: str | None = None
+    """The static body the default :meth:`apply_placement` moves (None: nothing to move)."""
 
     def __init__(
         self,
@@ -118,12 +122,21 @@ class PandaTaskEnv(gym.Env):
 
     # ----- what subclasses describe -----
     def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
-        """Draw the static placement of the objects (one sample of p(M))."""
-        raise NotImplementedError
+        """Draw the static placement of the objects (one sample of p(M)) from :attr:`placement_range`."""
+        return {k: float(rng.uniform(*r)) for k, r in self.placement_range.items()}
 
     def apply_placement(self, placement: dict[str, float]) -> None:
-        """Move the static bodies to ``placement`` in :attr:`model`."""
-        raise NotImplementedError
+        """Move :attr:`placement_body` to ``placement`` (x, y on the table, yaw about the vertical) in :attr:`model`."""
+        if self.placement_body is None:
+            return
+        body = self.model.body(self.placement_body)
+        if "x" in placement:
+            body.pos[0] = placement["x"]
+        if "y" in placement:
+            body.pos[1] = placement["y"]
+        if "yaw" in placement:
+            half = 0.5 * placement["yaw"]
+            body.quat[:] = (np.cos(half), 0.0, 0.0, np.sin(half))
 
     def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         """Set the objects' joint positions for a new episode."""

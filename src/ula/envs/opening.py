@@ -35,22 +35,14 @@ class OpeningEnv(PandaTaskEnv):
     error_names = ("opening",)
     contact_sites = ("handle",)
     latent_dim = 1
+    placement_range = PLACEMENT_RANGE
+    placement_body = "cabinet"
 
     def __init__(self, random_opening_prob: float = 0.7, **kwargs: Any) -> None:
         self.random_opening_prob = random_opening_prob
         super().__init__(**kwargs)
         self._drawer_qpos = self.model.joint("drawer").qposadr[0]
         self._handle = self.model.site("handle").id
-        self._cabinet = self.model.body("cabinet").id
-
-    def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
-        return {k: float(rng.uniform(*r)) for k, r in PLACEMENT_RANGE.items()}
-
-    def apply_placement(self, placement: dict[str, float]) -> None:
-        body = self.model.body("cabinet")
-        body.pos[:2] = (placement["x"], placement["y"])
-        half = 0.5 * placement["yaw"]
-        body.quat[:] = (np.cos(half), 0.0, 0.0, np.sin(half))
 
     def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         if "opening" in options:

@@ -44,6 +44,8 @@ class PouringEnv(PandaTaskEnv):
     error_names = ("lip_height", "mouth_dx", "mouth_dy", "mouth_dz")
     contact_sites = ("bowl",)
     latent_dim = 1
+    placement_range = PLACEMENT_RANGE
+    placement_body = "bowl"
 
     def __init__(self, gripper: str = "open", **kwargs: Any) -> None:
         super().__init__(gripper=gripper, **kwargs)
@@ -56,12 +58,6 @@ class PouringEnv(PandaTaskEnv):
         grasp = self.model.equality("grasp")
         self._grasp_pos = grasp.data[3:6].copy()
         self._grasp_quat = grasp.data[6:10].copy()
-
-    def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
-        return {k: float(rng.uniform(*r)) for k, r in PLACEMENT_RANGE.items()}
-
-    def apply_placement(self, placement: dict[str, float]) -> None:
-        self.model.body("bowl").pos[:2] = (placement["x"], placement["y"])
 
     def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         # The cup starts in the hand: its pose is the hand's (for this episode's q) composed with the grasp.

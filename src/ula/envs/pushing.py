@@ -34,15 +34,13 @@ class PushingEnv(PandaTaskEnv):
     error_names = ("ball_x", "ball_y")
     contact_sites = ("ball",)
     latent_dim = 2
+    placement_range = PLACEMENT_RANGE
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._ball_qpos = self.model.joint("ball").qposadr[0]
         self._ball_qvel = self.model.joint("ball").dofadr[0]
         self._ball = self.model.body("ball").id
-
-    def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
-        return {k: float(rng.uniform(*r)) for k, r in PLACEMENT_RANGE.items()}
 
     def apply_placement(self, placement: dict[str, float]) -> None:
         # No static bodies: the placement is the ball's rest pose, also its default (qpos0) in the model.

@@ -36,21 +36,14 @@ class ReachingEnv(PandaTaskEnv):
     error_names = ("ee_along", "ee_across", "ee_above")
     contact_sites = CUPS
     latent_dim = 1
+    placement_range = PLACEMENT_RANGE
+    placement_body = "cups"
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._row = self.model.body("cups").id
         self._targets = [self.model.site(c).id for c in CUPS]
         self._cups = [self.model.body(c).id for c in CUPS]
-
-    def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
-        return {k: float(rng.uniform(*r)) for k, r in PLACEMENT_RANGE.items()}
-
-    def apply_placement(self, placement: dict[str, float]) -> None:
-        body = self.model.body("cups")
-        body.pos[:2] = (placement["x"], placement["y"])
-        half = 0.5 * placement["yaw"]
-        body.quat[:] = (np.cos(half), 0.0, 0.0, np.sin(half))
 
     def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         """Nothing to set: the cups are static and placed by :meth:`apply_placement`."""

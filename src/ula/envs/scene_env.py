@@ -181,6 +181,8 @@ class SceneEnv(PandaTaskEnv):
         self.error_names = s.error
         self.contact_sites = s.contact_sites
         self.latent_dim = s.latent_dim
+        self.placement_range = dict(s.placement)
+        self.placement_body = s.placement_body
         kwargs.setdefault("gripper", s.gripper)
         super().__init__(**kwargs)
         m = self.model
@@ -194,21 +196,6 @@ class SceneEnv(PandaTaskEnv):
                 self._readers.append(("body", m.body(e.target).id, None if e.axis == "yaw" else AXES[e.axis]))
         arm = set(robot.JOINT_NAMES) | {"finger_joint1", "finger_joint2"}
         self._option_keys = _option_keys(m, arm)
-
-    def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
-        return {k: float(rng.uniform(*r)) for k, r in self.spec_data.placement.items()}
-
-    def apply_placement(self, placement: dict[str, float]) -> None:
-        if self.spec_data.placement_body is None:
-            return
-        body = self.model.body(self.spec_data.placement_body)
-        if "x" in placement:
-            body.pos[0] = placement["x"]
-        if "y" in placement:
-            body.pos[1] = placement["y"]
-        if "yaw" in placement:
-            half = 0.5 * placement["yaw"]
-            body.quat[:] = (np.cos(half), 0.0, 0.0, np.sin(half))
 
     def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         s = self.spec_data

@@ -37,21 +37,14 @@ class ScoopingEnv(PandaTaskEnv):
     error_names = ("lid_angle",)
     contact_sites = ("lid_edge",)
     latent_dim = 1
+    placement_range = PLACEMENT_RANGE
+    placement_body = "box"
 
     def __init__(self, random_angle_prob: float = 0.7, **kwargs: Any) -> None:
         self.random_angle_prob = random_angle_prob
         super().__init__(**kwargs)
         self._lid_qpos = self.model.joint("lid").qposadr[0]
         self._edge = self.model.site("lid_edge").id
-
-    def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
-        return {k: float(rng.uniform(*r)) for k, r in PLACEMENT_RANGE.items()}
-
-    def apply_placement(self, placement: dict[str, float]) -> None:
-        body = self.model.body("box")
-        body.pos[:2] = (placement["x"], placement["y"])
-        half = 0.5 * placement["yaw"]
-        body.quat[:] = (np.cos(half), 0.0, 0.0, np.sin(half))
 
     def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         if "lid_angle" in options:
