@@ -327,3 +327,51 @@ def test_physics_state_round_trips(opening_env):
     mujoco.mj_setState(base.model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     np.testing.assert_array_equal(data.qpos, base.data.qpos)
     np.testing.assert_array_equal(data.act, base.data.act)
+
+
+# ----- the velocity servo -----
+def test_free_joint_tracks_the_commanded_velocity_and_stops_on_zero(opening_env):
+    base = opening_env.unwrapped
+    opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.0})
+    action = np.zeros(7)
+    action[0] = 0.8
+    for _ in range(5):
+        opening_env.step(action)
+    assert base.data.qvel[base._arm_qpos[0]] == pytest.approx(0.8, rel=0.02)  # free motion: no lag left
+    q_release = base.joint_positions()
+    opening_env.step(np.zeros(7))
+    assert np.max(np.abs(base.data.qvel[base._arm_qpos])) < 0.01
+    for _ in range(10):
+        opening_env.step(np.zeros(7))
+    assert np.max(np.abs(base.joint_positions() - q_release)) < 5e-3  # it stops where the stick was released
+
+
+def test_released_command_after_pushing_into_the_table_stops_the_arm(opening_env):
+    """A blocked joint must not wind the servo's set-point up: releasing the stick ends the push at once."""
+    base = opening_env.unwrapped
+    opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.0})
+    qd = np.zeros(7)
+    qd[1] = 0.6  # shoulder forward: the hand swings down onto the table and stays pressed on it
+    blocked = 0
+    for _ in range(30):
+        opening_env.step(qd)
+        blocked += base.data.ncon > 0 and np.linalg.norm(base.data.qvel[base._arm_qpos]) < 0.3
+    assert blocked > 10
+    lead = base.data.act[base._arm_act][1] - base.joint_positions()[1]
+    assert lead <= 2 * qd[1] * base.servo_lead[1]  # free-motion lead + one step's integration, not wound up
+    pressed = base.joint_positions()[1]
+    most = pressed
+    for _ in range(10):
+        opening_env.step(np.zeros(7))
+        most = max(most, base.joint_positions()[1])
+    assert most <= pressed + 1e-3  # no further push into the table (the contact may ease the arm back)
+    assert np.max(np.abs(base.data.qvel[base._arm_qpos])) < 0.05  # and (nearly) at rest within 1 s
+
+
+def test_bounded_setpoint_keeps_the_lead_in_the_commanded_direction():
+    q = np.zeros(7)
+    tau = np.full(7, 0.1)
+    qd = np.array([1.0, -1.0, 0.0, 1.0, -1.0, 0.0, 0.5])
+    setpoint = np.array([0.5, -0.5, 0.3, -0.2, 0.2, -0.1, 0.02])
+    np.testing.assert_allclose(robot.bounded_setpoint(setpoint, q, qd, tau),
+                               [0.1, -0.1, 0.0, 0.0, 0.0, 0.0, 0.02])

@@ -28,7 +28,15 @@ def test_latent_grid(grid, dim):
     np.testing.assert_allclose(np.unique(z), np.linspace(-1, 1, grid))
 
 
-@pytest.mark.parametrize("kwargs", [{"grid": 4}, {"grid": 1}, {"grid": 2}, {"horizon": 0}, {"horizon": -1}])
+@pytest.mark.parametrize("grid, cap, dim, size", [(11, None, 2, 11), (11, 25, 1, 11), (11, 25, 2, 5), (11, 50, 2, 7),
+                                                  (11, 3, 2, 3), (9, 1000, 3, 9)])
+def test_max_candidates_shrinks_the_grid_to_an_odd_size_within_the_cap(grid, cap, dim, size):
+    cfg = HumanConfig(grid=grid, max_candidates=cap)
+    assert cfg.grid_size(dim) == size
+
+
+@pytest.mark.parametrize("kwargs", [{"grid": 4}, {"grid": 1}, {"grid": 2}, {"horizon": 0}, {"horizon": -1},
+                                    {"max_candidates": 2}])
 def test_human_config_validation(kwargs):
     with pytest.raises(ConfigError):
         HumanConfig(**kwargs)
@@ -84,7 +92,10 @@ def brute_force_costs(env, human: SimulatedHuman, goal: np.ndarray) -> np.ndarra
         obs = np.array([base.observation(d) for d in datas])
         actions = human.decoder(human.candidates, obs)
         for data, action, o in zip(datas, actions, obs):
-            data.ctrl[base.arm_ctrl] = robot.guard_velocity(action, o[:7], base.control_dt, base.qd_limit)
+            qd = robot.guard_velocity(action, o[:7], base.control_dt, base.qd_limit)
+            act = data.act[base._arm_act]
+            data.act[base._arm_act] = robot.bounded_setpoint(act, o[:7], qd, base.servo_lead)
+            data.ctrl[base.arm_ctrl] = qd
             for _ in range(base.n_substeps):
                 mujoco.mj_step(base.model, data)
             mujoco.mj_kinematics(base.model, data)

@@ -213,3 +213,15 @@ def test_quick_all_methods_on_reaching(tmp_path):
     assert all(r["verdict"] in (stats.HOLDS, stats.FAILS, stats.INCONCLUSIVE) for r in claims["rows"])
     text = (out / "report.md").read_text()
     assert "Ours + Teleop" in text and "Kinesthetic" in text
+
+
+def test_full_preset_budget_and_per_seed_placements():
+    config = cells.preset("full")
+    assert config.seeds >= 5
+    runs = [config.run_config("pushing", s) for s in range(config.seeds)]
+    assert len({r.eval.placement_seed for r in runs}) == config.seeds  # each seed its own placements
+    assert all(r.pretrain.seed == s for s, r in enumerate(runs))
+    assert runs[0].eval.human.grid_size(2) ** 2 <= 25 and runs[0].eval.human.grid_size(1) == 11
+    # the episode seeds of one seed's placements never reach the next seed's
+    n_eps = runs[0].eval.n_placements * 2 * 3
+    assert runs[0].eval.placement_seed + n_eps < runs[1].eval.placement_seed

@@ -57,7 +57,23 @@ def _quick() -> RunConfig:
     )
 
 
-PRESETS: dict[str, typing.Callable[[], RunConfig]] = {"default": _default, "quick": _quick}
+def _reproduce() -> RunConfig:
+    """Each cell of ``ula reproduce --preset full``: the default pipeline on the budget that fits its 155 cells.
+
+    5 seeds x (6 pre-trainings + 20 demonstration sets + 31 cells) have to share under 2 h of a 2-core machine:
+    16k SAC steps (snapshots every 2k, the last 5 rolled out), 100 autoencoder epochs, 2 placements per seed and
+    a simulated human that weighs at most 25 candidates per decision (11 for a 1-D latent, 5 x 5 for Pushing's
+    2-D one).
+    """
+    return RunConfig(
+        pretrain=PretrainConfig(total_steps=16_000, checkpoint_every=2_000, sac=SACConfig(target_entropy=-3.5)),
+        rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
+        latent=LatentConfig(epochs=100),
+        eval=EvalConfig(n_placements=2, human=HumanConfig(max_candidates=25)),
+    )
+
+
+PRESETS: dict[str, typing.Callable[[], RunConfig]] = {"default": _default, "quick": _quick, "reproduce": _reproduce}
 
 
 def _coerce(value: Any, tp: Any, name: str) -> Any:

@@ -51,6 +51,17 @@ class HumanConfig:
     """Threads of ``mujoco.rollout``."""
     rest_tolerance: float = 1e-6
     """Largest change of the state (rad, m) that counts as "nothing moved" after releasing the stick."""
+    max_candidates: int | None = None
+    """Cap on the number of candidates grid^d per decision (None: no cap): the grid shrinks to the largest odd
+    size within it, e.g. 25 keeps 11 values for a 1-D latent and 5 x 5 for a 2-D one. The look-ahead's cost is
+    proportional to the candidates."""
+
+    def grid_size(self, latent_dim: int) -> int:
+        """Candidate values per dimension for a ``latent_dim``-D latent (``grid`` within ``max_candidates``)."""
+        g = self.grid
+        while self.max_candidates is not None and g > 3 and g ** latent_dim > self.max_candidates:
+            g -= 2
+        return g
 
     def __post_init__(self) -> None:
         if self.grid < 3 or self.grid % 2 == 0:
@@ -59,6 +70,8 @@ class HumanConfig:
             raise ConfigError(f"human.horizon must be >= 1, got {self.horizon}")
         if self.replan_every < 1:
             raise ConfigError(f"human.replan_every must be >= 1, got {self.replan_every}")
+        if self.max_candidates is not None and self.max_candidates < 3:
+            raise ConfigError(f"human.max_candidates must be >= 3, got {self.max_candidates}")
 
 
 def latent_grid(grid: int, latent_dim: int) -> np.ndarray:
@@ -83,11 +96,14 @@ class SimulatedHuman:
         self.env = env
         self.decoder = decoder
         self.config = config
-        self.candidates = latent_grid(config.grid, decoder.latent_dim)
+        self.candidates = latent_grid(config.grid_size(decoder.latent_dim), decoder.latent_dim)
         self._pool = rollout.Rollout(nthread=config.threads)
         self._scratch = [mujoco.MjData(env.model) for _ in range(config.threads)]
         self._probe = mujoco.MjData(env.model)
         self._err = slice(env.layout.error_slice[0] - 7, env.layout.error_slice[1] - 7)
+        # Full-physics state vectors are (time, qpos, qvel, act, ...): where the arm's joints and set-points are.
+        self._state_q = 1 + env._arm_qpos
+        self._state_act = 1 + env.model.nq + env.model.nv + env._arm_act
 
     def close(self) -> None:
         """Stop the look-ahead thread pool."""
@@ -111,6 +127,9 @@ class SimulatedHuman:
             actions = self.decoder(self.candidates, obs)
             for i in range(n):
                 ctrl[i, env.arm_ctrl] = robot.guard_velocity(actions[i], obs[i, :7], env.control_dt, env.qd_limit)
+            # As env.apply_command: the servo set-point is bounded to the free-motion lead of the new command.
+            states[:, self._state_act] = robot.bounded_setpoint(
+                states[:, self._state_act], states[:, self._state_q], ctrl[:, env.arm_ctrl], env.servo_lead)
             control = np.repeat(ctrl[:, None, :], env.n_substeps, axis=1)
             traj, _ = self._pool.rollout(env.model, self._scratch, states, control, nstep=env.n_substeps)
             states = traj[:, -1]

@@ -94,6 +94,28 @@ def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray 
     return np.clip(qd, -room_down, room_up)
 
 
+def bounded_setpoint(setpoint: np.ndarray, q: np.ndarray, qd: np.ndarray, lead_time: np.ndarray) -> np.ndarray:
+    """Clamp the velocity servo's position set-point to the lead a free joint would have at velocity ``qd``.
+
+    The arm's actuators integrate the commanded velocity into a set-point that a PD servo tracks; in free motion
+    at velocity qd the set-point leads the joint by qd * kv / kp. A blocked joint would let it run ahead without
+    bound (wind-up) and a released stick would then keep pushing. Bounding the lead to
+    [q + min(0, qd * tau), q + max(0, qd * tau)] keeps free-motion tracking unchanged, limits the servo's push
+    to what a velocity servo exerts, and makes a zero command hold the joint where it is at once.
+
+    Args:
+        setpoint: (..., 7) current set-points, rad.
+        q: (..., 7) joint positions, rad.
+        qd: (..., 7) commanded (guarded) joint velocities, rad/s.
+        lead_time: (7,) kv / kp of each joint's servo, s.
+
+    Returns:
+        (..., 7) clamped set-points, rad.
+    """
+    lead = qd * lead_time
+    return np.clip(setpoint, q + np.minimum(lead, 0.0), q + np.maximum(lead, 0.0))
+
+
 def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float, damping: float,
                             margin: float) -> np.ndarray:
     """Joint velocities that realise an end-effector twist with the damped pseudo-inverse, limits respected.

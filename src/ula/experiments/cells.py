@@ -48,6 +48,8 @@ ROLLOUT_SEED_BASE = 500_000  # as ``ula run``: episode seeds of Ours' and the ab
 # collect_demos resets episode i with seed * 100_000 + i: seeds from 20 put the demonstrations at 2,000,000 and
 # above, clear of the rollouts (500,000 + 10,000 s + i) and of the evaluation episodes (1,000,000 + i).
 DEMO_SEED_BASE = 20
+PLACEMENT_STRIDE = 1_000
+"""Evaluation placement seeds of seed s start at 1,000,000 + 1,000 s (episode i resets with that + i)."""
 
 
 @dataclass(frozen=True)
@@ -114,9 +116,15 @@ class ReproduceConfig:
             raise ConfigError(f"seeds must be >= 1, got {self.seeds}")
 
     def run_config(self, env: str, seed: int) -> RunConfig:
-        """The run config of one (env, seed): the run preset, no progress bars."""
+        """The run config of one (env, seed): the run preset, no progress bars, the seed's evaluation placements.
+
+        Each seed is evaluated on placements of its own (placement seed + ``PLACEMENT_STRIDE`` x seed), the same
+        for every method, so the pooled episodes span ``seeds`` x ``n_placements`` placements.
+        """
         config = load_preset(self.run_preset, env, seed)
-        return dataclasses.replace(config, pretrain=dataclasses.replace(config.pretrain, progress=False))
+        placement_seed = config.eval.placement_seed + PLACEMENT_STRIDE * seed
+        return dataclasses.replace(config, pretrain=dataclasses.replace(config.pretrain, progress=False),
+                                   eval=dataclasses.replace(config.eval, placement_seed=placement_seed))
 
     def n_pairs(self, method: str) -> int:
         """|D| of a method's dataset."""
@@ -129,7 +137,7 @@ class ReproduceConfig:
 
 PRESETS = {
     "quick": ReproduceConfig(preset="quick", run_preset="quick", seeds=1),
-    "full": ReproduceConfig(preset="full", run_preset="default", seeds=5),
+    "full": ReproduceConfig(preset="full", run_preset="reproduce", seeds=5),
 }
 
 

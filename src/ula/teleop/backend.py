@@ -94,8 +94,6 @@ class SimBackend(RobotBackend):
         self.reset_options = dict(reset_options or {})
         self._ee = self.model.site("ee").id
         self._dofs = np.array([self.model.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
-        self._qadr = np.array([self.model.joint(n).qposadr[0] for n in robot.JOINT_NAMES])
-        self._act = np.array([self.model.actuator(n).actadr[0] for n in robot.JOINT_NAMES])
         self._jp = np.zeros((3, self.model.nv))
         self._jr = np.zeros((3, self.model.nv))
         self._seed = seed
@@ -118,10 +116,8 @@ class SimBackend(RobotBackend):
         self.env.apply_command(qd)
 
     def stop(self) -> None:
-        # The arm's actuators integrate velocity into a position set-point that leads the joints by about
-        # 0.1 s of motion (overdamped servo); zero velocity alone would let the arm creep on for ~0.3 s.
-        # Pulling the set-point back to the joints brakes at once and holds the current pose.
-        self.data.act[self._act] = self.data.qpos[self._qadr]
+        # apply_command bounds the servo set-point to the new command's lead: zero velocity brakes at once and
+        # holds the current pose (no creep from the lead of the last motion).
         self.send(np.zeros(robot.N_JOINTS))
 
     def set_gripper(self, open_: bool) -> None:
