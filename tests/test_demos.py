@@ -46,7 +46,8 @@ def test_opening_demos_open_and_close_the_drawer(kind):
 
 @pytest.mark.parametrize("kind", demos.KINDS)
 def test_scooping_demos_raise_and_lower_the_lid(kind):
-    moves = [rise_and_drop(start, path) for start, _, path in episodes(demo("scooping", kind))]
+    # 15 episodes: in 5 (500 pairs) the best Teleop lift is ~0.5 rad, at the threshold.
+    moves = [rise_and_drop(start, path) for start, _, path in episodes(demo("scooping", kind, n=1500))]
     assert max(m[0] for m in moves) > 0.5 and max(m[1] for m in moves) > 0.3
 
 

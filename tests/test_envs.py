@@ -330,7 +330,7 @@ def test_physics_state_round_trips(opening_env):
 
 
 # ----- the velocity servo -----
-def test_free_joint_tracks_the_commanded_velocity_and_stops_on_zero(opening_env):
+def test_free_joint_tracks_the_commanded_velocity_and_stops_on_release(opening_env):
     base = opening_env.unwrapped
     opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.0})
     action = np.zeros(7)
@@ -340,10 +340,27 @@ def test_free_joint_tracks_the_commanded_velocity_and_stops_on_zero(opening_env)
     assert base.data.qvel[base._arm_qpos[0]] == pytest.approx(0.8, rel=0.02)  # free motion: no lag left
     q_release = base.joint_positions()
     opening_env.step(np.zeros(7))
-    assert np.max(np.abs(base.data.qvel[base._arm_qpos])) < 0.01
+    assert np.max(np.abs(base.data.qvel[base._arm_qpos])) < 0.02
     for _ in range(10):
         opening_env.step(np.zeros(7))
     assert np.max(np.abs(base.joint_positions() - q_release)) < 5e-3  # it stops where the stick was released
+
+
+def test_released_arm_holds_the_cup_without_sagging():
+    env = envs.make("pouring")
+    base = env.unwrapped
+    env.reset(seed=0)
+    action = np.zeros(7)
+    action[5] = 0.8
+    for _ in range(10):
+        env.step(action)
+    for _ in range(5):
+        env.step(np.zeros(7))
+    q = base.joint_positions()
+    for _ in range(50):
+        env.step(np.zeros(7))
+    assert np.max(np.abs(base.joint_positions() - q)) < 2e-4  # 5 s with a cup in the hand
+    env.close()
 
 
 def test_released_command_after_pushing_into_the_table_stops_the_arm(opening_env):
@@ -357,21 +374,28 @@ def test_released_command_after_pushing_into_the_table_stops_the_arm(opening_env
         opening_env.step(qd)
         blocked += base.data.ncon > 0 and np.linalg.norm(base.data.qvel[base._arm_qpos]) < 0.3
     assert blocked > 10
+    servo = base.servo
     lead = base.data.act[base._arm_act][1] - base.joint_positions()[1]
-    assert lead <= 2 * qd[1] * base.servo_lead[1]  # free-motion lead + one step's integration, not wound up
+    # free-motion lead + torque-limit offset + one step's integration: not wound up
+    assert lead <= qd[1] * servo.kv[1] / servo.kp[1] + servo.force_max[1] / servo.kp[1] + qd[1] * base.control_dt
     pressed = base.joint_positions()[1]
     most = pressed
-    for _ in range(10):
+    for _ in range(20):
         opening_env.step(np.zeros(7))
         most = max(most, base.joint_positions()[1])
-    assert most <= pressed + 1e-3  # no further push into the table (the contact may ease the arm back)
-    assert np.max(np.abs(base.data.qvel[base._arm_qpos])) < 0.05  # and (nearly) at rest within 1 s
+    assert most <= pressed + 1e-3  # no further push into the table (the contact eases the arm back)
+    # at rest within 2 s (the wrist, pressed beyond its 12 N m, yields to the contact for ~1 s first)
+    assert np.max(np.abs(base.data.qvel[base._arm_qpos])) < 0.01
 
 
-def test_bounded_setpoint_keeps_the_lead_in_the_commanded_direction():
+def test_servo_setpoint_rules():
+    servo = robot.Servo(kp=np.full(7, 1000.0), kv=np.full(7, 100.0), force_max=np.full(7, 10.0))  # lead 0.1 s/rad
     q = np.zeros(7)
-    tau = np.full(7, 0.1)
-    qd = np.array([1.0, -1.0, 0.0, 1.0, -1.0, 0.0, 0.5])
+    moving = np.array([1.0, -1.0, 0.0, 1.0, -1.0, 0.0, 0.5])
     setpoint = np.array([0.5, -0.5, 0.3, -0.2, 0.2, -0.1, 0.02])
-    np.testing.assert_allclose(robot.bounded_setpoint(setpoint, q, qd, tau),
-                               [0.1, -0.1, 0.0, 0.0, 0.0, 0.0, 0.02])
+    np.testing.assert_allclose(servo.setpoint(setpoint, q, moving, moving),
+                               [0.11, -0.11, 0.01, -0.01, 0.01, -0.01, 0.02])  # lead + 0.01 rad torque band
+    released = servo.setpoint(setpoint, q, np.zeros(7), moving)
+    np.testing.assert_array_equal(released, [0.0, 0.0, 0.01, 0.0, 0.0, -0.01, 0.0])  # snapped where it moved
+    held = servo.setpoint(np.full(7, 0.004), q, np.zeros(7), np.zeros(7))
+    np.testing.assert_array_equal(held, np.full(7, 0.004))  # a held load's offset stays

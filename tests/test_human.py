@@ -93,8 +93,7 @@ def brute_force_costs(env, human: SimulatedHuman, goal: np.ndarray) -> np.ndarra
         actions = human.decoder(human.candidates, obs)
         for data, action, o in zip(datas, actions, obs):
             qd = robot.guard_velocity(action, o[:7], base.control_dt, base.qd_limit)
-            act = data.act[base._arm_act]
-            data.act[base._arm_act] = robot.bounded_setpoint(act, o[:7], qd, base.servo_lead)
+            data.act[base._arm_act] = base.servo.setpoint(data.act[base._arm_act], o[:7], qd, data.ctrl[base.arm_ctrl])
             data.ctrl[base.arm_ctrl] = qd
             for _ in range(base.n_substeps):
                 mujoco.mj_step(base.model, data)

@@ -125,11 +125,12 @@ class SimulatedHuman:
         costs = np.empty(n)
         for _ in range(cfg.horizon):
             actions = self.decoder(self.candidates, obs)
+            previous = ctrl[:, env.arm_ctrl].copy()
             for i in range(n):
                 ctrl[i, env.arm_ctrl] = robot.guard_velocity(actions[i], obs[i, :7], env.control_dt, env.qd_limit)
-            # As env.apply_command: the servo set-point is bounded to the free-motion lead of the new command.
-            states[:, self._state_act] = robot.bounded_setpoint(
-                states[:, self._state_act], states[:, self._state_q], ctrl[:, env.arm_ctrl], env.servo_lead)
+            # As env.apply_command: the servo set-point rules (no wind-up, brake on release).
+            states[:, self._state_act] = env.servo.setpoint(
+                states[:, self._state_act], states[:, self._state_q], ctrl[:, env.arm_ctrl], previous)
             control = np.repeat(ctrl[:, None, :], env.n_substeps, axis=1)
             traj, _ = self._pool.rollout(env.model, self._scratch, states, control, nstep=env.n_substeps)
             states = traj[:, -1]

@@ -99,10 +99,8 @@ class PandaTaskEnv(gym.Env):
         self._arm_qpos = np.array([self.model.joint(n).qposadr[0] for n in robot.JOINT_NAMES])
         self._arm_act = np.array([self.model.actuator(n).actadr[0] for n in robot.JOINT_NAMES])
         self.arm_ctrl = np.array([self.model.actuator(n).id for n in robot.JOINT_NAMES])
-        # intvelocity servo: force = kp (setpoint - q) - kv qd, biasprm = (0, -kp, -kv).
-        bias = self.model.actuator_biasprm[self.arm_ctrl]
-        self.servo_lead = bias[:, 2] / bias[:, 1]
-        """(7,) kv / kp of each arm servo, s: the set-point's lead per rad/s in free motion."""
+        self.servo = robot.Servo.of(self.model, self.arm_ctrl)
+        """The arm's joint servos (their set-point rules, :class:`ula.envs.robot.Servo`)."""
         self._gripper_ctrl = self.model.actuator("gripper").id
         self._ee = self.model.site("ee").id
         self._contact_sites = [self.model.site(n).id for n in self.contact_sites]
@@ -192,13 +190,14 @@ class PandaTaskEnv(gym.Env):
     def apply_command(self, action: np.ndarray) -> np.ndarray:
         """Guard a joint-velocity command and write it to the actuators; returns what was sent (rad/s).
 
-        The servo set-point is bounded to the lead of free motion at the new command
-        (:func:`ula.envs.robot.bounded_setpoint`): no wind-up against contacts, and a zero command stops the arm.
+        The servo set-point follows :meth:`ula.envs.robot.Servo.setpoint`: no wind-up against contacts, and a
+        command turning zero stops the arm where it is.
         """
         qd = self.guard(action)
-        act = self.data.act[self._arm_act]
-        self.data.act[self._arm_act] = robot.bounded_setpoint(act, self.joint_positions(), qd, self.servo_lead)
-        self.data.ctrl[self.arm_ctrl] = qd
+        d = self.data
+        d.act[self._arm_act] = self.servo.setpoint(d.act[self._arm_act], self.joint_positions(), qd,
+                                                   d.ctrl[self.arm_ctrl])
+        d.ctrl[self.arm_ctrl] = qd
         self.data.ctrl[self._gripper_ctrl] = robot.GRIPPER_OPEN if self.gripper_open else robot.GRIPPER_CLOSED
         return qd
 

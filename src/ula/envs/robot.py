@@ -5,7 +5,9 @@ All figures are Franka's published data for the Panda arm (joint order 1..7).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -94,26 +96,46 @@ def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray 
     return np.clip(qd, -room_down, room_up)
 
 
-def bounded_setpoint(setpoint: np.ndarray, q: np.ndarray, qd: np.ndarray, lead_time: np.ndarray) -> np.ndarray:
-    """Clamp the velocity servo's position set-point to the lead a free joint would have at velocity ``qd``.
+@dataclass(frozen=True)
+class Servo:
+    """The arm's joint servos: force = kp (setpoint - q) - kv qdot, clipped to +-force_max (MuJoCo intvelocity).
 
-    The arm's actuators integrate the commanded velocity into a set-point that a PD servo tracks; in free motion
-    at velocity qd the set-point leads the joint by qd * kv / kp. A blocked joint would let it run ahead without
-    bound (wind-up) and a released stick would then keep pushing. Bounding the lead to
-    [q + min(0, qd * tau), q + max(0, qd * tau)] keeps free-motion tracking unchanged, limits the servo's push
-    to what a velocity servo exerts, and makes a zero command hold the joint where it is at once.
+    The set-point integrates the commanded velocity qd; in free motion it leads the joint by qd kv/kp. Two rules,
+    applied at every control step, keep it honest:
 
-    Args:
-        setpoint: (..., 7) current set-points, rad.
-        q: (..., 7) joint positions, rad.
-        qd: (..., 7) commanded (guarded) joint velocities, rad/s.
-        lead_time: (7,) kv / kp of each joint's servo, s.
-
-    Returns:
-        (..., 7) clamped set-points, rad.
+    * Anti-wind-up: the set-point stays within ``[q + min(0, qd kv/kp), q + max(0, qd kv/kp)] +- force_max/kp``:
+      the free-motion lead in the commanded direction plus the offset at which the servo reaches its torque
+      limit. Free motion and holding a load are untouched; a joint blocked by a contact cannot run its
+      set-point ahead (unbounded, it kept pushing for seconds after the stick was released).
+    * Brake on release: a joint whose command turns zero has its set-point moved to where the joint is, so
+      letting go of the stick stops the arm at once. While the command stays zero the set-point stays put and
+      the servo holds the pose against loads.
     """
-    lead = qd * lead_time
-    return np.clip(setpoint, q + np.minimum(lead, 0.0), q + np.maximum(lead, 0.0))
+
+    kp: np.ndarray
+    """(7,) stiffness, N m / rad."""
+    kv: np.ndarray
+    """(7,) damping, N m s / rad."""
+    force_max: np.ndarray
+    """(7,) torque limits, N m."""
+
+    @classmethod
+    def of(cls, model: Any, actuators: np.ndarray) -> "Servo":
+        """The servos of ``model``'s intvelocity ``actuators`` (biasprm = (0, -kp, -kv))."""
+        bias = model.actuator_biasprm[actuators]
+        return cls(kp=-bias[:, 1].copy(), kv=-bias[:, 2].copy(),
+                   force_max=model.actuator_forcerange[actuators, 1].copy())
+
+    def setpoint(self, setpoint: np.ndarray, q: np.ndarray, command: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """The set-point to step from, given the new and the previous command (all (..., 7); rad, rad/s).
+
+        Returns:
+            (..., 7) set-points, rad.
+        """
+        setpoint = np.where((command == 0.0) & (previous != 0.0), q, setpoint)
+        lead = command * self.kv / self.kp
+        band = self.force_max / self.kp
+        return np.clip(setpoint, q + np.minimum(lead, 0.0) - band, q + np.maximum(lead, 0.0) + band)
 
 
 def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float, damping: float,

@@ -9,9 +9,9 @@
 
   Actuation: one `intvelocity` actuator per joint. ctrl is the commanded joint velocity (rad/s); the actuator
   integrates it into a position set-point clamped to the joint range (actrange), which a stiff PD servo tracks,
-  as a joint-velocity interface of a real arm does. At every control step ula bounds the set-point to the lead
-  free motion has at the new command (kv/kp x velocity, ula.envs.robot.bounded_setpoint): a blocked joint
-  cannot wind it up, and a zero command holds the arm where it is. The gripper is a separate position actuator
+  as a joint-velocity interface of a real arm does. At every control step ula keeps the set-point where the
+  servo's force is within its limit (anti-wind-up) and moves it to the joint when the joint's command turns
+  zero (brake on release): ula.envs.robot.Servo. The gripper is a separate position actuator
   (0 = closed, 0.04 m = open per finger), coupled by an equality constraint.
 -->
 <mujoco model="panda">
