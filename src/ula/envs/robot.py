@@ -120,7 +120,7 @@ class Servo:
     """(7,) torque limits, N m."""
 
     @classmethod
-    def of(cls, model: Any, actuators: np.ndarray) -> "Servo":
+    def of(cls, model: Any, actuators: np.ndarray) -> Servo:
         """The servos of ``model``'s intvelocity ``actuators`` (biasprm = (0, -kp, -kv))."""
         bias = model.actuator_biasprm[actuators]
         return cls(kp=-bias[:, 1].copy(), kv=-bias[:, 2].copy(),
