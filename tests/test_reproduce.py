@@ -10,6 +10,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ula.cli import main as cli_main
@@ -191,7 +192,8 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys):
     text = (out / "report.md").read_text()
     assert (out / "final_error.png").stat().st_size > 1000
     assert "| opening | Ours | 1 | 6 |" in text and "Random (ablation)" in text
-    assert "Wall time of this run" in text and "Holm" in text and "| C1 |" in text
+    assert "Wall time to compute the grid" in text and "Holm" in text and "| C1 |" in text
+    assert "| opening | Ours | 1 | 400 |" in text and "| opening | Random (ablation) | 1 | 400 |" in text  # datasets
     result = json.loads((out / "cells" / "opening" / "ours" / "seed0" / "result.json").read_text())
     assert len(result["final_error"]) == len(result["closest_error"]) == 6 and result["unit"] == "m"
     assert (out / "shared" / "opening" / "seed0" / "ours" / "pretrain_done.json").exists()
@@ -200,6 +202,9 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys):
     summary = reproduce(preset("quick", envs=("opening",), methods=("ours", "random")), out, jobs=1)
     assert summary["done"] == 0 and summary["cached"] == 3  # one pre-training, two cells
     assert time.time() - start < 10
+    history = json.loads((out / "run.json").read_text())["history"]
+    computing = history[0]["wall_s"]  # the rerun computed nothing: the grid's wall time stays the first run's
+    assert f"**Wall time to compute the grid:** {computing:.1f} s" in (out / "report.md").read_text()
     with pytest.raises(ConfigError, match="another --out"):
         reproduce(preset("full", envs=("opening",)), out, jobs=1)
 
@@ -225,3 +230,21 @@ def test_full_preset_budget_and_per_seed_placements():
     # the episode seeds of one seed's placements never reach the next seed's
     n_eps = runs[0].eval.n_placements * 2 * 3
     assert runs[0].eval.placement_seed + n_eps < runs[1].eval.placement_seed
+
+
+def test_dataset_motion_counts_moving_steps_and_episode_reach(opening_env):
+    from ula import data
+
+    layout = opening_env.unwrapped.layout
+    n = 6
+    obs = np.zeros((n, len(layout.names)))
+    nxt = np.zeros_like(obs)
+    col = layout.error_slice[0]
+    nxt[:, col] = [0.0, 0.01, 0.03, 0.0, 0.0005, -0.02]  # episode 0: steps 0-2, episode 1: steps 3-5
+    obs[1:3, col] = [0.0, 0.01]
+    obs[4:6, col] = [0.0, 0.0005]
+    d = data.Dataset(observations=obs, actions=np.zeros((n, 7)), next_observations=nxt,
+                     episode=np.array([0, 0, 0, 1, 1, 1]), layout=layout, env_id="ula/Opening-v0", source={})
+    moving, reach = report.motion(d)
+    assert moving == pytest.approx(3 / 6)  # 0.01, 0.02 and -0.0205 steps; 0 and 0.0005 are not motion
+    assert reach == pytest.approx((0.03 + 0.02) / 2)

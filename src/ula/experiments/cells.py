@@ -254,13 +254,18 @@ def _demos(task: Task, config: ReproduceConfig, out: Path) -> None:
     os.replace(part, path)
 
 
+def dataset_path(out: Path, env: str, method: str, seed: int) -> Path:
+    """Where the dataset of a cell is: the shared demonstrations, or the cell's own rollouts."""
+    if METHODS[method].source == "demos":
+        return output(Task("demos", env, method, seed), out)
+    return cell_dir(out, env, method, seed) / "dataset.h5"
+
+
 def cell_dataset(config: ReproduceConfig, out: Path, env: str, method: str, seed: int) -> data.Dataset:
     """The cell's dataset: demonstrations, rollouts of the pre-trained snapshots, or of the random policy."""
     m = METHODS[method]
-    if m.source == "demos":
-        return data.Dataset.load(output(Task("demos", env, method, seed), out))
-    path = cell_dir(out, env, method, seed) / "dataset.h5"
-    if path.exists():
+    path = dataset_path(out, env, method, seed)
+    if m.source == "demos" or path.exists():
         return data.Dataset.load(path)
     run = config.run_config(env, seed)
     n_pairs = config.n_pairs(method)

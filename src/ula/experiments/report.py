@@ -19,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from ula.data import Dataset
 from ula.experiments import stats
-from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, UNITS, ReproduceConfig, cell_dir, grid
+from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, UNITS, ReproduceConfig, cell_dir, dataset_path, grid
 from ula.experiments.runner import write_json_atomic
 
 TELEOPS = ("teleop_0", "teleop_0.01", "teleop_0.1")
@@ -98,6 +99,41 @@ def results_table(config: ReproduceConfig, results: dict) -> tuple[str, list[dic
     return "\n".join(lines), records
 
 
+def motion(dataset: Dataset, eps: float = 1e-3) -> tuple[float, float]:
+    """How much a dataset moves its error variables: (fraction of steps changing them by more than ``eps``, mean
+    over episodes of the largest distance from the episode's first state)."""
+    a, b = dataset.layout.error_slice
+    obs, nxt = dataset.observations[:, a:b], dataset.next_observations[:, a:b]
+    moving = float(np.mean(np.linalg.norm(nxt - obs, axis=1) > eps))
+    reach = []
+    for e in np.unique(dataset.episode):
+        m = dataset.episode == e
+        reach.append(float(np.max(np.linalg.norm(nxt[m] - obs[m][0], axis=1))))
+    return moving, float(np.mean(reach))
+
+
+def dataset_table(config: ReproduceConfig, out: Path) -> str:
+    """Markdown table: per (environment, method), how much its datasets move the error variables (mean over seeds)."""
+    lines = ["| environment | method | datasets | pairs | steps moving it (> 1e-3) | mean max displacement "
+             "per episode | unit |", "|---|---|---|---|---|---|---|"]
+    for env in config.envs:
+        for method in config.methods:
+            if env not in METHODS[method].envs:
+                continue
+            stats_ = []
+            for seed in range(config.seeds):
+                path = dataset_path(out, env, method, seed)
+                if path.exists():
+                    d = Dataset.load(path)
+                    stats_.append((len(d), *motion(d)))
+            if not stats_:
+                continue
+            pairs, moving, reach = np.mean(np.array(stats_), axis=0)
+            lines.append(f"| {env} | {METHODS[method].label} | {len(stats_)} | {pairs:.0f} | {100 * moving:.1f} % | "
+                         f"{reach:.3f} | {UNITS[env]} |")
+    return "\n".join(lines)
+
+
 def figure(records: list[dict[str, Any]], path: Path) -> Path:
     """Final state error per environment and method (mean, error bars: standard error over seeds x episodes)."""
     import matplotlib
@@ -162,14 +198,17 @@ def write(config: ReproduceConfig, out: Path, run_info: dict[str, Any]) -> Path:
     claims, summary = claims_table(rows)
     missing = [f"{e}/{m}/seed{s}" for e, m, s in grid(config) if (e, m, s) not in results]
     compute = sum(r["seconds"]["total"] for r in results.values())
-    history = "; ".join(f"{h['started']}: {h['wall_s']} s / {h['done']}" for h in run_info.get("history", []))
+    runs = run_info.get("history", [])
+    history = "; ".join(f"{h['started']}: {h['wall_s']} s / {h['done']}" for h in runs)
+    computing = sum(h["wall_s"] for h in runs if h["done"] > 0)
     text = f"""# Reproduction: latent actions without demonstrations vs. demonstrations
 
 Preset **{config.preset}** (cell settings: ula.config preset `{config.run_preset}`), environments
 {', '.join(config.envs)}, seeds 0..{config.seeds - 1}, |D| = {config.n_pairs('ours')} (Ours, ablation,
 Ours + Teleop), {config.n_pairs('kinesthetic')} (Kinesthetic), {config.n_pairs('teleop_0')} (Teleop).
 
-**Wall time of this run:** {run_info['wall_s']:.1f} s with {run_info['jobs']} worker process(es);
+**Wall time to compute the grid:** {computing:.1f} s ({computing / 3600:.2f} h), summed over the runs in this
+directory that computed tasks. **This run:** {run_info['wall_s']:.1f} s with {run_info['jobs']} worker process(es);
 tasks computed now: {run_info['done']}, cached from earlier runs: {run_info['cached']}, failed:
 {run_info['failed']}, blocked: {run_info['blocked']}. Cell compute time recorded in the results (dataset + decoder +
 evaluation, summed over cells, excluding pre-training and demonstrations): {compute:.1f} s.
@@ -186,6 +225,15 @@ state|, *closest* = |goal - closest state reached| (the paper's metric). Units p
 
 Figure: mean final state error per environment and method; error bars are the standard error of the mean over
 seeds x episodes.
+
+## Datasets
+
+How much each method's data moves the quantity the error is measured on (drawer opening, cup mouth and lip,
+lid angle, ball position, end-effector position): the share of steps that change it by more than 1e-3 (m or
+rad), and the mean over episodes of the largest distance from the episode's first state. The random-policy
+ablation shows what motion without any learned behaviour gives.
+
+{dataset_table(config, out)}
 
 ## Claims
 
