@@ -198,7 +198,7 @@ class PandaTaskEnv(gym.Env):
         d.act[self._arm_act] = self.servo.setpoint(d.act[self._arm_act], self.joint_positions(), qd,
                                                    d.ctrl[self.arm_ctrl])
         d.ctrl[self.arm_ctrl] = qd
-        self.data.ctrl[self._gripper_ctrl] = robot.GRIPPER_OPEN if self.gripper_open else robot.GRIPPER_CLOSED
+        d.ctrl[self._gripper_ctrl] = robot.GRIPPER_OPEN if self.gripper_open else robot.GRIPPER_CLOSED
         return qd
 
     def set_gripper(self, open_: bool) -> None:

@@ -116,8 +116,8 @@ class SimBackend(RobotBackend):
         self.env.apply_command(qd)
 
     def stop(self) -> None:
-        # apply_command bounds the servo set-point to the new command's lead: zero velocity brakes at once and
-        # holds the current pose (no creep from the lead of the last motion).
+        # A command turning zero moves the servo set-point to the joints (ula.envs.robot.Servo, brake on
+        # release): the arm brakes at once and holds the current pose.
         self.send(np.zeros(robot.N_JOINTS))
 
     def set_gripper(self, open_: bool) -> None:
