@@ -202,7 +202,10 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys):
     summary = reproduce(preset("quick", envs=("opening",), methods=("ours", "random")), out, jobs=1)
     assert summary["done"] == 0 and summary["cached"] == 3  # one pre-training, two cells
     assert time.time() - start < 10
-    history = json.loads((out / "run.json").read_text())["history"]
+    run = json.loads((out / "run.json").read_text())
+    assert run["computed"]["cell:opening:ours:seed0"]["status"] == "done"  # the first run's timing is kept
+    assert run["computed"]["cell:opening:ours:seed0"]["seconds"] > 0
+    history = run["history"]
     computing = history[0]["wall_s"]  # the rerun computed nothing: the grid's wall time stays the first run's
     assert f"**Wall time to compute the grid:** {computing:.1f} s" in (out / "report.md").read_text()
     with pytest.raises(ConfigError, match="another --out"):

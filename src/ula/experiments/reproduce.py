@@ -65,12 +65,17 @@ def reproduce(config: cells.ReproduceConfig, out: Path, jobs: int | None = None,
     count = {s: sum(o.status == s for o in outcomes.values()) for s in (DONE, CACHED, FAILED, BLOCKED)}
     errors = {k: o.error for k, o in outcomes.items() if o.status in (FAILED, BLOCKED)}
     previous = out / "run.json"
-    history = json.loads(previous.read_text()).get("history", []) if previous.exists() else []
+    before = json.loads(previous.read_text()) if previous.exists() else {}
+    history = before.get("history", [])
+    # The last computation of every task, kept across runs that find it cached.
+    computed = {**before.get("computed", {}),
+                **{k: dataclasses.asdict(o) for k, o in outcomes.items() if o.status == DONE}}
     history.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(start)), "wall_s": round(wall, 1),
                     "jobs": jobs, **count})
     info = {"wall_s": wall, "jobs": jobs, **count, "errors": errors, "history": history}
     path = report.write(config, out, info)
-    write_json_atomic(out / "run.json", {**info, "outcomes": {k: dataclasses.asdict(o) for k, o in outcomes.items()}})
+    write_json_atomic(out / "run.json", {**info, "outcomes": {k: dataclasses.asdict(o) for k, o in outcomes.items()},
+                                         "computed": computed})
     log(f"report: {path} ({wall:.1f} s; {count[DONE]} done, {count[CACHED]} cached, {count[FAILED]} failed, "
         f"{count[BLOCKED]} blocked)")
     return {"report": path, "wall_s": wall, "outcomes": outcomes, **count}
