@@ -189,6 +189,35 @@ def test_sac_policy_loads_a_snapshot(pretrain_dir):
     env.close()
 
 
+def test_sampling_policy_is_seeded_and_keeps_its_own_stream(pretrain_dir):
+    import torch
+
+    snapshot = max((pretrain_dir / "snapshots").glob("policy_*.pt"))
+    env = envs.make("opening")
+    obs, _ = env.reset(seed=0)
+
+    def actions(seed, disturb):
+        act = data.sac_policy(snapshot, deterministic=False, seed=seed)
+        out = []
+        for i in range(5):
+            if disturb:
+                torch.manual_seed(100 + i)  # someone else uses torch's global generator in between
+            out.append(act(obs))
+        return np.array(out)
+
+    first = actions(3, disturb=False)
+    np.testing.assert_array_equal(first, actions(3, disturb=True))
+    assert not np.allclose(first, actions(4, disturb=False))
+    assert not np.allclose(first[0], first[1])  # samples, not the mean action
+    act = data.sac_policy(snapshot, deterministic=False, seed=3)
+    torch.manual_seed(7)
+    before = torch.rand(3)
+    torch.manual_seed(7)
+    act(obs)
+    np.testing.assert_array_equal(torch.rand(3), before)  # the global stream is left as it was
+    env.close()
+
+
 @pytest.mark.parametrize("kwargs", [{"n_pairs": 0}, {"n_snapshots": 0}])
 def test_rollout_config_validation(kwargs):
     with pytest.raises(ConfigError):

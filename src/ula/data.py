@@ -43,8 +43,9 @@ class RolloutConfig:
     """Roll out the last this-many pre-training snapshots (equal shares): one frozen policy collapses to one
     behaviour, the policy during training does not."""
     deterministic: bool = False
-    """Take SAC's mean action instead of sampling (the default preset does: the spread between snapshots is
-    the diversity that matters, sampling noise only blurs the 1-D embedding)."""
+    """Take SAC's mean action instead of sampling. The default preset samples (docs/method.md: the sampled
+    actions cover states around each snapshot's path, and the decoder learns to act from them); the
+    ``reproduce`` preset keeps the mean actions its committed report was made with."""
     seed: int = 0
     """Seed of placements, initial states and action sampling."""
 
@@ -112,8 +113,15 @@ class Dataset:
             raise ArtifactError(f"dataset file {path} is corrupt or unreadable ({exc})") from exc
 
 
-def sac_policy(path: Path, deterministic: bool, env_id: str | None = None) -> Policy:
-    """Load a pre-training policy snapshot as an ``obs -> action`` function."""
+def sac_policy(path: Path, deterministic: bool, seed: int = 0) -> Policy:
+    """Load a pre-training policy snapshot as an ``obs -> action`` function.
+
+    Args:
+        path: the snapshot file.
+        deterministic: take SAC's mean action instead of sampling.
+        seed: seed of the sampling noise; the policy keeps its own random stream, so what else uses torch's
+            global generator neither changes its actions nor is changed by them.
+    """
     import torch
     from stable_baselines3.sac.policies import SACPolicy
 
@@ -125,9 +133,16 @@ def sac_policy(path: Path, deterministic: bool, env_id: str | None = None) -> Po
     except Exception as exc:  # torch raises many types for a bad file
         raise ArtifactError(f"policy file {path} is corrupt ({type(exc).__name__})") from exc
     torch.set_num_threads(1)
+    stream = torch.Generator().manual_seed(seed).get_state()
 
     def act(obs: np.ndarray) -> np.ndarray:
-        action, _ = policy.predict(obs, deterministic=deterministic)
+        nonlocal stream
+        if deterministic:
+            return policy.predict(obs, deterministic=True)[0]
+        with torch.random.fork_rng(devices=[]):  # SB3 samples from the global generator: lend it our stream
+            torch.set_rng_state(stream)
+            action, _ = policy.predict(obs, deterministic=False)
+            stream = torch.get_rng_state()
         return action
 
     return act
