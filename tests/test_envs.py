@@ -11,11 +11,11 @@ import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from helpers import random_rollout
 
 from ula import envs
 from ula.envs import opening, robot
 from ula.errors import EnvironmentSpecError, UlaError
-from helpers import random_rollout
 
 ENV_NAMES = sorted(envs.ENVIRONMENTS)
 SCENES = sorted(robot.ASSETS.glob("*.xml"))

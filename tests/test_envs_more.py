@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from helpers import random_rollout
 
 from ula import envs
 from ula.envs import pouring, pushing, reaching, robot, scooping
 from ula.errors import EnvironmentSpecError
-from helpers import random_rollout
 
 NEW = {"pouring": pouring, "scooping": scooping, "pushing": pushing, "reaching": reaching}
 LATENT = {"pouring": 1, "scooping": 1, "pushing": 2, "reaching": 1}

@@ -213,3 +213,32 @@ def test_evaluation_placements_are_seeded_and_distinct():
 def test_eval_config_validation():
     with pytest.raises(ConfigError):
         EvalConfig(n_placements=0)
+
+
+def _held_inputs_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "held_inputs.py"
+    spec = importlib.util.spec_from_file_location("held_inputs", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_held_input_search_reports_what_its_best_input_does(opening_env, decoder_factory):
+    held = _held_inputs_module()
+    options = {"opening": 0.1, "placement": {"x": 0.66, "y": 0.0, "yaw": 0.0}, "q": envs.robot.HOME_Q}
+    goal = np.array([0.2])
+    still = decoder_factory(opening_env, zero=True)
+    closest, _ = held.best_held_input(opening_env, still, options, goal, grid=3, switch_steps=(5,))
+    assert closest == pytest.approx(0.1, abs=1e-6)  # nothing moves: the start's distance
+    decoder = decoder_factory(opening_env, seed=3, scale=3.0)
+    closest, (z1, z2, t1) = held.best_held_input(opening_env, decoder, options, goal, grid=3, switch_steps=(5, 10))
+    obs, _ = opening_env.reset(seed=0, options=options)
+    replay = []
+    for t in range(envs.EPISODE_STEPS):
+        z = z1 if t < t1 else z2
+        obs, *_ = opening_env.step(decoder(np.array([[z]]), obs)[0])
+        replay.append(abs(obs[7] - goal[0]))
+    assert closest == pytest.approx(min(replay), abs=1e-12)

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import h5py
 import numpy as np
@@ -92,7 +93,7 @@ class Dataset:
         return path
 
     @classmethod
-    def load(cls, path: Path) -> "Dataset":
+    def load(cls, path: Path) -> Dataset:
         path = Path(path)
         if not path.exists():
             raise ArtifactError(f"dataset file {path} does not exist; run `ula rollout` first")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -25,7 +25,7 @@ class EvalConfig:
     """Object placements drawn from p(M) with ``placement_seed``."""
     placement_seed: int = EVAL_SEED_BASE
     """Seed of the placements (pre-training and rollouts use seeds below ``EVAL_SEED_BASE``)."""
-    human: HumanConfig = HumanConfig()
+    human: HumanConfig = field(default_factory=HumanConfig)
     """Simulated-human settings."""
 
     def __post_init__(self) -> None:

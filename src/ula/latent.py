@@ -148,7 +148,7 @@ class Decoder:
         return path
 
     @classmethod
-    def load(cls, path: Path, env_id: str | None = None, layout: StateLayout | None = None) -> "Decoder":
+    def load(cls, path: Path, env_id: str | None = None, layout: StateLayout | None = None) -> Decoder:
         """Load a decoder file; with ``env_id`` (and ``layout``) given, refuse one made for another env."""
         path = Path(path)
         if not path.exists():

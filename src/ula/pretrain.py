@@ -124,7 +124,7 @@ def make_training_env(config: PretrainConfig) -> IntrinsicRewardWrapper:
 class _Progress:
     """SB3 callback: progress bar with reward terms, TensorBoard scalars, periodic checkpoints."""
 
-    def __init__(self, run: "Pretrainer") -> None:
+    def __init__(self, run: Pretrainer) -> None:
         from stable_baselines3.common.callbacks import BaseCallback
 
         outer = self

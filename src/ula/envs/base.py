@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -43,7 +43,7 @@ class StateLayout:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "StateLayout":
+    def from_dict(cls, d: dict[str, Any]) -> StateLayout:
         return cls(
             names=tuple(d["names"]),
             object_slice=tuple(d["object_slice"]),
@@ -66,7 +66,7 @@ class PandaTaskEnv(gym.Env):
         gripper: initial gripper command, "open" or "closed".
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     scene_xml: Path
     object_names: tuple[str, ...] = ()
@@ -74,7 +74,7 @@ class PandaTaskEnv(gym.Env):
     error_names: tuple[str, ...] = ()
     contact_sites: tuple[str, ...] = ()
     latent_dim: int = 1
-    placement_range: dict[str, tuple[float, float]] = {}
+    placement_range: ClassVar[dict[str, tuple[float, float]]] = {}
     """p(M): uniform range per placement key ('x', 'y' in m, 'yaw' in rad), drawn per episode."""
     placement_body: str | None = None
     """The static body the default :meth:`apply_placement` moves (None: nothing to move)."""
@@ -90,7 +90,7 @@ class PandaTaskEnv(gym.Env):
         self.model = mujoco.MjModel.from_xml_path(str(self.scene_xml))
         self.data = mujoco.MjData(self.model)
         self.control_dt = 1.0 / control_hz
-        self.n_substeps = max(1, int(round(self.control_dt / self.model.opt.timestep)))
+        self.n_substeps = max(1, round(self.control_dt / self.model.opt.timestep))
         self.qd_limit = np.minimum(np.full(robot.N_JOINTS, max_joint_speed), robot.QD_MAX)
         self.home_noise = home_noise
         self.gripper_open = gripper == "open"

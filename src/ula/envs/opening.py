@@ -62,7 +62,7 @@ class OpeningEnv(PandaTaskEnv):
 
     def coverage_edges(self) -> np.ndarray:
         """5 cm bins over the drawer's travel."""
-        return np.linspace(0.0, DRAWER_TRAVEL, int(round(DRAWER_TRAVEL / 0.05)) + 1)
+        return np.linspace(0.0, DRAWER_TRAVEL, round(DRAWER_TRAVEL / 0.05) + 1)
 
     def start_options(self) -> list[dict[str, Any]]:
         """Initial object states used for evaluation."""

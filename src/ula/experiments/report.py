@@ -114,8 +114,8 @@ def motion(dataset: Dataset, eps: float = 1e-3) -> tuple[float, float]:
 
 def dataset_table(config: ReproduceConfig, out: Path) -> str:
     """Markdown table: per (environment, method), how much its datasets move the error variables (mean over seeds)."""
-    lines = ["| environment | method | datasets | pairs | steps moving it (> 1e-3) | mean max displacement "
-             "per episode | unit |", "|---|---|---|---|---|---|---|"]
+    lines = [("| environment | method | datasets | pairs | steps moving it (> 1e-3) | mean max displacement "
+              "per episode | unit |"), "|---|---|---|---|---|---|---|"]
     for env in config.envs:
         for method in config.methods:
             if env not in METHODS[method].envs:
