@@ -44,9 +44,9 @@ class RolloutConfig:
     """Roll out the last this-many pre-training snapshots (equal shares): one frozen policy collapses to one
     behaviour, the policy during training does not."""
     deterministic: bool = False
-    """Take SAC's mean action instead of sampling. The default preset samples (docs/method.md: the sampled
-    actions cover states around each snapshot's path, and the decoder learns to act from them); the
-    ``reproduce`` preset keeps the mean actions its committed report was made with."""
+    """Take SAC's mean action instead of sampling. The default preset samples (measured better for the
+    simulated human, docs/method.md "Dataset"); the ``reproduce`` preset keeps the mean actions its committed
+    report was made with."""
     seed: int = 0
     """Seed of placements, initial states and action sampling."""
 
@@ -147,6 +147,11 @@ def sac_policy(path: Path, deterministic: bool, seed: int = 0) -> Policy:
         return action
 
     return act
+
+
+def snapshot_policies(files: list[Path], deterministic: bool, seed: int) -> list[Policy]:
+    """The policies of pre-training snapshots, in order; snapshot i samples with seed ``seed * 1000 + i``."""
+    return [sac_policy(f, deterministic, seed=seed * 1000 + i) for i, f in enumerate(files)]
 
 
 def random_policy(env: Any, rng: np.random.Generator) -> Policy:

@@ -67,7 +67,7 @@ def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = Fa
         env_name = config.pretrain.env
         if method == "ours":
             files = snapshot_files(out, cfg.n_snapshots)
-            policies = [data.sac_policy(f, cfg.deterministic, seed=cfg.seed * 1000 + i) for i, f in enumerate(files)]
+            policies = data.snapshot_policies(files, cfg.deterministic, cfg.seed)
             source = {"policy": "sac-snapshots", "files": [f.name for f in files], "seed": cfg.seed,
                       "deterministic": cfg.deterministic}
         else:

@@ -271,8 +271,7 @@ def cell_dataset(config: ReproduceConfig, out: Path, env: str, method: str, seed
     n_pairs = config.n_pairs(method)
     if m.source == "policy":
         files = pipeline.snapshot_files(seed_dir(out, env, seed) / method, run.rollout.n_snapshots)
-        policies = [data.sac_policy(f, run.rollout.deterministic, seed=run.rollout.seed * 1000 + i)
-                    for i, f in enumerate(files)]
+        policies = data.snapshot_policies(files, run.rollout.deterministic, run.rollout.seed)
         source = {"policy": "sac-snapshots", "method": method, "files": [f.name for f in files], "seed": seed,
                   "deterministic": run.rollout.deterministic}
     else:
