@@ -40,7 +40,7 @@ class RunConfig:
 def _default() -> RunConfig:
     return RunConfig(
         pretrain=PretrainConfig(total_steps=70_000, checkpoint_every=5_000, sac=SACConfig(target_entropy=-3.5)),
-        rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=False),
+        rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
         eval=EvalConfig(n_placements=10),
     )

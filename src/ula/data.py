@@ -44,9 +44,8 @@ class RolloutConfig:
     """Roll out the last this-many pre-training snapshots (equal shares): one frozen policy collapses to one
     behaviour, the policy during training does not."""
     deterministic: bool = False
-    """Take SAC's mean action instead of sampling. The default preset samples (measured better for the
-    simulated human, docs/method.md "Dataset"); the ``reproduce`` preset keeps the mean actions its committed
-    report was made with."""
+    """Take SAC's mean action instead of sampling (the ``default`` and ``reproduce`` presets do; sampling
+    measured better with one pre-training seed and worse with another, docs/method.md "Dataset")."""
     seed: int = 0
     """Seed of placements, initial states and action sampling."""
 
