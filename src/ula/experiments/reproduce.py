@@ -67,15 +67,14 @@ def reproduce(config: cells.ReproduceConfig, out: Path, jobs: int | None = None,
     previous = out / "run.json"
     before = json.loads(previous.read_text()) if previous.exists() else {}
     history = before.get("history", [])
+    records = {k: dataclasses.asdict(o) for k, o in outcomes.items()}
     # The last computation of every task, kept across runs that find it cached.
-    computed = {**before.get("computed", {}),
-                **{k: dataclasses.asdict(o) for k, o in outcomes.items() if o.status == DONE}}
+    computed = {**before.get("computed", {}), **{k: records[k] for k, o in outcomes.items() if o.status == DONE}}
     history.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(start)), "wall_s": round(wall, 1),
                     "jobs": jobs, **count})
     info = {"wall_s": wall, "jobs": jobs, **count, "errors": errors, "history": history}
     path = report.write(config, out, info)
-    write_json_atomic(out / "run.json", {**info, "outcomes": {k: dataclasses.asdict(o) for k, o in outcomes.items()},
-                                         "computed": computed})
+    write_json_atomic(out / "run.json", {**info, "outcomes": records, "computed": computed})
     log(f"report: {path} ({wall:.1f} s; {count[DONE]} done, {count[CACHED]} cached, {count[FAILED]} failed, "
         f"{count[BLOCKED]} blocked)")
     return {"report": path, "wall_s": wall, "outcomes": outcomes, **count}
