@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ula import envs
+from ula.human import latent_grid
 from ula.latent import Decoder
 
 
@@ -28,7 +29,7 @@ def best_held_input(env, decoder: Decoder, options: dict, goal: np.ndarray, grid
     """Smallest distance to ``goal`` reached by any (z1, t1, z2) input, and that input."""
     base = env.unwrapped
     err = slice(*base.layout.error_slice)
-    values = np.linspace(-1.0, 1.0, grid)
+    values = latent_grid(grid, 1)[:, 0]  # the simulated human's candidate inputs
     best = (np.inf, (0.0, 0.0, 0))
     for z1, z2, t1 in itertools.product(values, values, switch_steps):
         obs, _ = env.reset(seed=0, options=options)
