@@ -138,6 +138,11 @@ def test_seed_dataset_fills_replay_and_reward_buffers(tmp_path):
     assert buf.pos == 200 and run.env.reward_fn.count == 200
     assert np.all(np.abs(buf.actions[:200]) <= 1.0) and np.all(np.isfinite(buf.rewards[:200]))
     assert np.all(buf.rewards[:200] < 0)  # log(c + d) < 0 at centimetre distances, minus a distance
+    # Each demonstration ends as a time limit does: not a terminal state, but no n-step return crosses it.
+    episode = Dataset.load(path).episode
+    ends = np.append(episode[1:] != episode[:-1], True)
+    assert ends.sum() >= 2
+    assert np.array_equal(buf.dones[:200, 0], ends) and np.array_equal(buf.timeouts[:200, 0], ends)
     assert Pretrainer(config, tmp_path / "run").run().exists()  # seeding inside run(), then training
     other = PretrainConfig(env="opening", total_steps=20, progress=False, sac=sac)
     with pytest.raises(ArtifactError, match="ula demos"):

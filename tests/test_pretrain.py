@@ -151,10 +151,19 @@ def test_checkpoint_for_another_env_is_refused(pretrain_dir, tmp_path):
 
 @pytest.mark.parametrize("kwargs", [{"batch_size": 0}, {"buffer_size": 0}, {"train_freq": 0},
                                     {"gradient_steps": 0}, {"gamma": 1.0}, {"gamma": 0.0},
-                                    {"learning_rate": 0.0}])
+                                    {"learning_rate": 0.0}, {"n_steps": 0}])
 def test_sac_config_validation(kwargs):
     with pytest.raises(ConfigError):
         SACConfig(**kwargs)
+
+
+def test_n_steps_gives_sac_an_n_step_replay_buffer(tmp_path):
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    config = PretrainConfig(sac=SACConfig(hidden=(16, 16), n_steps=3, gamma=0.9), progress=False)
+    model = Pretrainer(config, tmp_path)._new_model()
+    assert isinstance(model.replay_buffer, NStepReplayBuffer)
+    assert model.replay_buffer.n_steps == 3 and model.replay_buffer.gamma == pytest.approx(0.9)
 
 
 @pytest.mark.parametrize("kwargs", [{"total_steps": 0}, {"total_steps": -5}, {"checkpoint_every": 0}])

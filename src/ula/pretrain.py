@@ -46,13 +46,15 @@ class SACConfig:
     """Gradient steps per update."""
     gamma: float = 0.95
     """Discount; short horizons suit a reward that changes as the buffer fills."""
+    n_steps: int = 1
+    """Steps of the n-step return in the critic's target (1: plain one-step TD)."""
     ent_coef: str = "auto"
     """Entropy coefficient ('auto', 'auto_0.1' or a number as text)."""
     target_entropy: float | None = None
     """Target entropy for 'auto' (None: -action_dim). Higher keeps the policy more stochastic."""
 
     def __post_init__(self) -> None:
-        for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps"):
+        for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps", "n_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"sac.{name} must be >= 1, got {getattr(self, name)}")
         if not 0 < self.gamma < 1:
@@ -210,6 +212,7 @@ class Pretrainer:
             gamma=cfg.gamma,
             train_freq=cfg.train_freq,
             gradient_steps=cfg.gradient_steps,
+            n_steps=cfg.n_steps,
             ent_coef=ent_coef,
             target_entropy=cfg.target_entropy if cfg.target_entropy is not None else "auto",
             policy_kwargs={"net_arch": list(cfg.hidden)},
@@ -260,7 +263,8 @@ class Pretrainer:
 
         Rewards come from this run's intrinsic reward over the dataset's next states in order (which also fills
         its kNN buffer); the reach term uses the dataset's ``/ee_to_object``. Actions are clipped to the action
-        space and scaled as SAC stores them. Returns the number of transitions added.
+        space and scaled as SAC stores them; each demonstration's last step is marked as a time-limit end.
+        Returns the number of transitions added.
         """
         import h5py
 
@@ -276,11 +280,15 @@ class Pretrainer:
             dist = f["ee_to_object"][:]
         space = self.env.action_space
         sl = slice(*self.layout.entropy_slice)
+        ends = np.append(demos.episode[1:] != demos.episode[:-1], True)
         for i in range(len(demos)):
             reward, _ = self.env.reward_fn(demos.next_observations[i, sl], float(dist[i]))
             action = model.policy.scale_action(np.clip(demos.actions[i], space.low, space.high))
+            # A demonstration's last step ends its episode as a time limit does: the critic still bootstraps
+            # from it, and an n-step return never runs on into the next demonstration.
             model.replay_buffer.add(demos.observations[i][None], demos.next_observations[i][None], action[None],
-                                    np.array([reward]), np.array([False]), [{}])
+                                    np.array([reward]), np.array([bool(ends[i])]),
+                                    [{"TimeLimit.truncated": bool(ends[i])}])
         return len(demos)
 
     def run(self) -> Path:
