@@ -39,7 +39,8 @@ class RunConfig:
 
 def _default() -> RunConfig:
     return RunConfig(
-        pretrain=PretrainConfig(total_steps=70_000, checkpoint_every=5_000, sac=SACConfig(target_entropy=-3.5)),
+        pretrain=PretrainConfig(total_steps=70_000, checkpoint_every=5_000,
+                                sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3)),
         rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
         eval=EvalConfig(n_placements=10),
