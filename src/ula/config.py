@@ -64,7 +64,7 @@ def _reproduce() -> RunConfig:
     5 seeds x (6 pre-trainings + 20 demonstration sets + 31 cells) have to share under 2 h of a 2-core machine:
     16k SAC steps (snapshots every 2k, the last 5 rolled out), 100 autoencoder epochs, 2 placements per seed and
     a simulated human that weighs at most 25 candidates per decision (11 for a 1-D latent, 5 x 5 for Pushing's
-    2-D one).
+    2-D one). SAC keeps the learning rate 3e-4 the grid in docs/reproduce was run with (``default`` has 1e-3).
     """
     return RunConfig(
         pretrain=PretrainConfig(total_steps=16_000, checkpoint_every=2_000, sac=SACConfig(target_entropy=-3.5)),
