@@ -140,9 +140,10 @@ def test_seed_dataset_fills_replay_and_reward_buffers(tmp_path):
     assert np.all(buf.rewards[:200] < 0)  # log(c + d) < 0 at centimetre distances, minus a distance
     # Each demonstration ends as a time limit does: not a terminal state, but no n-step return crosses it.
     episode = Dataset.load(path).episode
-    ends = np.append(episode[1:] != episode[:-1], True)
-    assert ends.sum() >= 2
-    assert np.array_equal(buf.dones[:200, 0], ends) and np.array_equal(buf.timeouts[:200, 0], ends)
+    last_steps = [np.flatnonzero(episode == e)[-1] for e in np.unique(episode)]
+    assert len(last_steps) >= 2
+    assert np.array_equal(np.flatnonzero(buf.dones[:200, 0]), last_steps)
+    assert np.array_equal(np.flatnonzero(buf.timeouts[:200, 0]), last_steps)
     assert Pretrainer(config, tmp_path / "run").run().exists()  # seeding inside run(), then training
     other = PretrainConfig(env="opening", total_steps=20, progress=False, sac=sac)
     with pytest.raises(ArtifactError, match="ula demos"):

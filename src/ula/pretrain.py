@@ -281,14 +281,13 @@ class Pretrainer:
         space = self.env.action_space
         sl = slice(*self.layout.entropy_slice)
         ends = np.append(demos.episode[1:] != demos.episode[:-1], True)
-        for i in range(len(demos)):
+        for i, end in enumerate(ends.tolist()):
             reward, _ = self.env.reward_fn(demos.next_observations[i, sl], float(dist[i]))
             action = model.policy.scale_action(np.clip(demos.actions[i], space.low, space.high))
             # A demonstration's last step ends its episode as a time limit does: the critic still bootstraps
             # from it, and an n-step return never runs on into the next demonstration.
             model.replay_buffer.add(demos.observations[i][None], demos.next_observations[i][None], action[None],
-                                    np.array([reward]), np.array([bool(ends[i])]),
-                                    [{"TimeLimit.truncated": bool(ends[i])}])
+                                    np.array([reward]), np.array([end]), [{"TimeLimit.truncated": end}])
         return len(demos)
 
     def run(self) -> Path:
