@@ -40,7 +40,7 @@ class RunConfig:
 def _default() -> RunConfig:
     return RunConfig(
         pretrain=PretrainConfig(total_steps=70_000, checkpoint_every=5_000,
-                                sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3)),
+                                sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3)),
         rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
         eval=EvalConfig(n_placements=10),
@@ -64,7 +64,8 @@ def _reproduce() -> RunConfig:
     5 seeds x (6 pre-trainings + 20 demonstration sets + 31 cells) have to share under 2 h of a 2-core machine:
     16k SAC steps (snapshots every 2k, the last 5 rolled out), 100 autoencoder epochs, 2 placements per seed and
     a simulated human that weighs at most 25 candidates per decision (11 for a 1-D latent, 5 x 5 for Pushing's
-    2-D one). SAC keeps the learning rate 3e-4 the grid in docs/reproduce was run with (``default`` has 1e-3).
+    2-D one). SAC keeps the learning rate 3e-4 and the 1-step returns that the grid in docs/reproduce was run
+    with (``default`` has 1e-3 and 3-step returns).
     """
     return RunConfig(
         pretrain=PretrainConfig(total_steps=16_000, checkpoint_every=2_000, sac=SACConfig(target_entropy=-3.5)),

@@ -47,7 +47,7 @@ class SACConfig:
     gamma: float = 0.95
     """Discount; short horizons suit a reward that changes as the buffer fills."""
     n_steps: int = 1
-    """Steps of the n-step return in the critic's target (1: plain one-step TD)."""
+    """Steps of the n-step return in the critic's target (1: plain one-step TD; the ``default`` preset uses 3)."""
     ent_coef: str = "auto"
     """Entropy coefficient ('auto', 'auto_0.1' or a number as text)."""
     target_entropy: float | None = None
