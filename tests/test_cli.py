@@ -10,10 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from ula import config as run_config
+from ula import pipeline
 from ula.cli import main as cli_main
 from ula.errors import ConfigError
+from ula.evaluate import EvalConfig
 from ula.latent import Decoder
 
 
@@ -79,6 +82,28 @@ def test_eval_subcommand(quick_run, tmp_path, cli):
     assert "final error" in proc.stdout
     result = json.loads((tmp_path / "eval_ours_2000000.json").read_text())
     assert result["n"] == 6
+
+
+def test_selection_keeps_the_candidate_the_human_drives_best(quick_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(quick_run / "datasets", out / "datasets")
+    cfg = run_config.override(run_config.load_preset("quick", "opening", 0),
+                              {"select": {"candidates": 2, "n_placements": 1, "placement_seed": 7}})
+    path = pipeline.train(cfg, out, "ours")
+    record = json.loads((out / "decoders" / "selection_ours.json").read_text())
+    assert record["seeds"] == [0, 1000]
+    # Each score is the simulated human's mean final error on the selection placements, recomputed here.
+    ecfg = EvalConfig(n_placements=1, placement_seed=7, human=cfg.eval.human)
+    candidates = [out / "decoders" / "candidates" / f"ours_{i}.pt" for i in range(2)]
+    scores = [pipeline.evaluate_decoder("opening", c, ecfg)["mean_final_error"] for c in candidates]
+    assert record["mean_final_error"] == pytest.approx(scores)
+    assert record["chosen"] == int(np.argmin(scores))
+    assert path.read_bytes() == candidates[record["chosen"]].read_bytes()
+    # Candidate 0 is the decoder that training without selection gives.
+    weights = [torch.load(p, weights_only=True)["state_dict"] for p in (candidates[0], quick_run / "decoders" / "ours.pt")]
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    assert not all(torch.equal(weights[0][k], torch.load(candidates[1], weights_only=True)["state_dict"][k])
+                   for k in weights[0])
 
 
 # ----- bad input: one line, non-zero exit, no traceback (artifacts from the fast fixtures, not the quick run) -----
@@ -204,7 +229,8 @@ def test_preset_file_overrides_and_coerces(tmp_path):
 
 @pytest.mark.parametrize("changes", [{"pretrain": {"sac": {"hidden": [8, "x"]}}},
                                      {"pretrain": {"sac": {"target_entropy": "high"}}},
-                                     {"latent": {"deadband": 2.0}}])
+                                     {"latent": {"deadband": 2.0}},
+                                     {"select": {"placement_seed": 1_000_000}}])
 def test_override_rejects_bad_values(changes):
     with pytest.raises(ConfigError):
         run_config.override(run_config.load_preset("quick", "opening", 0), changes)

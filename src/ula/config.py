@@ -17,7 +17,7 @@ from typing import Any
 
 from ula.data import RolloutConfig
 from ula.errors import ConfigError
-from ula.evaluate import EvalConfig
+from ula.evaluate import EvalConfig, SelectConfig
 from ula.human import HumanConfig
 from ula.latent import LatentConfig
 from ula.pretrain import PretrainConfig, SACConfig
@@ -33,6 +33,8 @@ class RunConfig:
     """Dataset collection from the pre-trained policy (and from the random policy of the ablation)."""
     latent: LatentConfig = field(default_factory=LatentConfig)
     """Step 2: the autoencoder."""
+    select: SelectConfig = field(default_factory=SelectConfig)
+    """Choice among autoencoders of several seeds by the simulated human (1 candidate: none)."""
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Evaluation with the simulated human."""
 

@@ -33,6 +33,29 @@ class EvalConfig:
             raise ConfigError(f"eval.n_placements must be >= 1, got {self.n_placements}")
 
 
+@dataclass(frozen=True)
+class SelectConfig:
+    """Model selection: train several autoencoders (seeds) and keep the one the simulated human drives best.
+
+    The candidates are scored with the evaluation's human, start states and goals on placements of their own,
+    drawn below ``EVAL_SEED_BASE``, so the evaluation placements stay unseen.
+    """
+
+    candidates: int = 1
+    """Autoencoders per dataset; candidate i trains with seed ``latent.seed + 1000 * i`` (1: no selection)."""
+    n_placements: int = 3
+    """Placements the candidates are scored on."""
+    placement_seed: int = 900_000
+    """Seed of those placements (below ``EVAL_SEED_BASE``)."""
+
+    def __post_init__(self) -> None:
+        if self.candidates < 1 or self.n_placements < 1:
+            raise ConfigError("select.candidates and select.n_placements must be >= 1")
+        if not 0 <= self.placement_seed < EVAL_SEED_BASE:
+            raise ConfigError(f"select.placement_seed must be in [0, {EVAL_SEED_BASE}) (evaluation placements "
+                              f"start there), got {self.placement_seed}")
+
+
 def placements(env_name: str, n: int, seed: int) -> list[dict[str, float]]:
     """``n`` placements of ``env_name`` drawn from p(M) with ``seed``."""
     env = envs.make(env_name)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -85,13 +86,47 @@ def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = Fa
 
 
 def train(config: RunConfig, out: Path, method: str = "ours", force: bool = False) -> Path:
-    """Stage 2: the autoencoder on the dataset of ``method``; returns the decoder file."""
+    """Stage 2: the autoencoder on the dataset of ``method``; returns the decoder file.
+
+    With ``select.candidates`` > 1, one autoencoder per candidate seed is trained (kept in
+    ``decoders/candidates/``), each is driven by the simulated human on the selection placements, and the one
+    with the lowest mean final error becomes the decoder; ``decoders/selection_{method}.json`` records the
+    scores.
+    """
     path = out / "decoders" / f"{method}.pt"
+    if path.exists() and not force:
+        return path
+    sel = config.select
+    if sel.candidates == 1:
+        return _train_one(config, out, method, config.latent.seed, path)
+    env_name = config.pretrain.env
+    scores, seeds = [], []
+    for i in range(sel.candidates):
+        seed = config.latent.seed + 1000 * i
+        candidate = _train_one(config, out, method, seed, out / "decoders" / "candidates" / f"{method}_{i}.pt",
+                               force=force)
+        ecfg = EvalConfig(n_placements=sel.n_placements, placement_seed=sel.placement_seed, human=config.eval.human)
+        result = evaluate_decoder(env_name, candidate, ecfg, label=f"select {method} {i}")
+        scores.append(result["mean_final_error"])
+        seeds.append(seed)
+        _log(f"candidate {i} (seed {seed}): selection final error {scores[-1] * 100:.2f} cm")
+    best = int(np.argmin(scores))
+    tmp = path.with_suffix(".pt.tmp")
+    shutil.copyfile(out / "decoders" / "candidates" / f"{method}_{best}.pt", tmp)
+    tmp.replace(path)  # atomic: an interrupted copy never leaves a partial decoder behind
+    record = {"chosen": best, "seeds": seeds, "mean_final_error": scores, "config": to_dict(sel)}
+    (out / "decoders" / f"selection_{method}.json").write_text(json.dumps(record, indent=2))
+    _log(f"decoder {path}: candidate {best} of {sel.candidates}")
+    return path
+
+
+def _train_one(config: RunConfig, out: Path, method: str, seed: int, path: Path, force: bool = False) -> Path:
+    """One autoencoder on the dataset of ``method`` with latent seed ``seed``, saved to ``path``."""
     if path.exists() and not force:
         return path
     dataset = data.Dataset.load(out / "datasets" / f"{method}.h5")
     env = envs.make(config.pretrain.env)
-    cfg = dataclasses.replace(config.latent, latent_dim=env.unwrapped.latent_dim)
+    cfg = dataclasses.replace(config.latent, latent_dim=env.unwrapped.latent_dim, seed=seed)
     decoder, stats = latent.train(dataset, cfg, env.unwrapped.qd_limit)
     env.close()
     decoder.save(path)
@@ -140,6 +175,8 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
         "metric": "final_error: |goal - final object state|; closest_error: |goal - closest object state| (m)",
         "methods": methods,
         "coverage": coverages,
+        "selection": {m: json.loads(p.read_text()) for m in METHODS
+                      if (p := out / "decoders" / f"selection_{m}.json").exists()},
         "timings_s": timings,
     }
     (out / "results.json").write_text(json.dumps(results, indent=2))
