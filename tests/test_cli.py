@@ -106,6 +106,17 @@ def test_selection_keeps_the_candidate_the_human_drives_best(quick_run, tmp_path
                    for k in weights[0])
 
 
+def test_train_force_retrains(quick_run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(quick_run / "datasets", out / "datasets")
+    (out / "decoders").mkdir()
+    stale = out / "decoders" / "ours.pt"
+    stale.write_bytes(b"stale")
+    cfg = run_config.load_preset("quick", "opening", 0)
+    assert pipeline.train(cfg, out, "ours").read_bytes() == b"stale"  # an existing decoder is kept
+    Decoder.load(pipeline.train(cfg, out, "ours", force=True), env_id="ula/Opening-v0")  # force: trained anew
+
+
 # ----- bad input: one line, non-zero exit, no traceback (artifacts from the fast fixtures, not the quick run) -----
 def test_unknown_env(tmp_path, cli):
     proc = cli("run", "juggling", "--preset", "quick", "--out", str(tmp_path / "x"), cwd=tmp_path)

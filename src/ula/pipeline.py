@@ -98,7 +98,7 @@ def train(config: RunConfig, out: Path, method: str = "ours", force: bool = Fals
         return path
     sel = config.select
     if sel.candidates == 1:
-        return _train_one(config, out, method, config.latent.seed, path)
+        return _train_one(config, out, method, config.latent.seed, path, force=force)
     env_name = config.pretrain.env
     scores, seeds = [], []
     for i in range(sel.candidates):
