@@ -43,13 +43,14 @@ def test_quick_run_writes_results(quick_run):
         assert all(f >= c for f, c in zip(m["final_error"], m["closest_error"]))
         assert m["mean_final_error"] == pytest.approx(np.mean(m["final_error"]))
         assert sum(results["coverage"][method]["counts"]) == results["coverage"][method]["pairs"] == 400
-    assert set(results["timings_s"]) >= {"pretrain", "rollout_ours", "train_ours", "eval_ours", "total"}
+    assert set(results["timings_s"]) >= {"pretrain", "total"} | {
+        f"{stage}_{m}" for stage in ("rollout", "train", "eval") for m in ("ours", "random")}
 
 
 def test_quick_run_leaves_every_artifact(quick_run):
     for rel in ("config.json", "pretrain/policy.pt", "pretrain/checkpoint/progress.json",
                 "datasets/ours.h5", "datasets/random.h5", "datasets/coverage_ours.json",
-                "decoders/ours.pt", "decoders/random.pt"):
+                "decoders/ours.pt", "decoders/random.pt", "ablation.log"):
         assert (quick_run / rel).exists(), rel
     cfg = json.loads((quick_run / "config.json").read_text())
     assert cfg["pretrain"]["total_steps"] == 600 and cfg["pretrain"]["env"] == "opening"
@@ -154,6 +155,15 @@ def test_corrupt_checkpoint(pretrain_dir, tmp_path, cli, name):
     (out / "pretrain" / "checkpoint" / name).write_bytes(b"\x80\x04junk")
     proc = cli("pretrain", "opening", "--preset", "quick", "--out", str(out), cwd=tmp_path)
     assert_one_line_error(proc, "checkpoint", "corrupt")
+
+
+def test_run_with_corrupt_checkpoint_stops_the_ablation_too(pretrain_dir, tmp_path, cli):
+    out = tmp_path / "run"
+    shutil.copytree(pretrain_dir, out / "pretrain")
+    (out / "pretrain" / "checkpoint" / "model.zip").write_bytes(b"junk")
+    proc = cli("run", "opening", "--preset", "quick", "--out", str(out), cwd=tmp_path, timeout=120)
+    assert_one_line_error(proc, "checkpoint", "corrupt")
+    assert not (out / "results.json").exists()
 
 
 # Run as a user runs them: a fresh interpreter per case.

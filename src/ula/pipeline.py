@@ -13,8 +13,10 @@ Every stage skips work whose output already exists, so an interrupted ``run`` re
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import multiprocessing
 import shutil
 import time
 from pathlib import Path
@@ -111,11 +113,11 @@ def train(config: RunConfig, out: Path, method: str = "ours", force: bool = Fals
         seeds.append(seed)
         _log(f"candidate {i} (seed {seed}): selection final error {scores[-1] * 100:.2f} cm")
     best = int(np.argmin(scores))
+    record = {"chosen": best, "seeds": seeds, "mean_final_error": scores, "config": to_dict(sel)}
+    (out / "decoders" / f"selection_{method}.json").write_text(json.dumps(record, indent=2))
     tmp = path.with_suffix(".pt.tmp")
     shutil.copyfile(out / "decoders" / "candidates" / f"{method}_{best}.pt", tmp)
     tmp.replace(path)  # atomic: an interrupted copy never leaves a partial decoder behind
-    record = {"chosen": best, "seeds": seeds, "mean_final_error": scores, "config": to_dict(sel)}
-    (out / "decoders" / f"selection_{method}.json").write_text(json.dumps(record, indent=2))
     _log(f"decoder {path}: candidate {best} of {sel.candidates}")
     return path
 
@@ -142,32 +144,55 @@ def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, labe
     return evaluate(env_name, decoder, config, label=label)
 
 
+def _timed(timings: dict[str, float], name: str, fn, *args, **kwargs):
+    start = time.time()
+    value = fn(*args, **kwargs)
+    timings[name] = round(time.time() - start, 1)
+    _log(f"{name}: {timings[name]} s")
+    return value
+
+
+def _method_stages(config: RunConfig, out: Path, method: str, timings: dict[str, float]) -> dict[str, Any]:
+    """Rollout, training and evaluation of one method (pre-training done where the method needs it)."""
+    _timed(timings, f"rollout_{method}", rollout, config, out, method)
+    _timed(timings, f"train_{method}", train, config, out, method)
+    return _timed(timings, f"eval_{method}", evaluate_decoder, config.pretrain.env,
+                  out / "decoders" / f"{method}.pt", config.eval, label=f"eval {method}")
+
+
+def _ablation(config: RunConfig, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
+    """The random-policy ablation's stages, logged to ``DIR/ablation.log`` (run in a worker process)."""
+    timings: dict[str, float] = {}
+    with open(out / "ablation.log", "w") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        result = _method_stages(config, out, "random", timings)
+    return result, timings
+
+
 def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]:
-    """Pre-train, roll out, train and evaluate 'ours' and the random-policy ablation; writes results.json."""
+    """Pre-train, roll out, train and evaluate 'ours' and the random-policy ablation; writes results.json.
+
+    The ablation needs no pre-training, so it runs in a second process beside it (pre-training keeps one core
+    busy with one torch thread); ``timings_s["total"]`` is the wall time of the whole run.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(to_dict(config), indent=2))
     env_name = config.pretrain.env
     timings: dict[str, float] = {}
-
-    def timed(name: str, fn, *args, **kwargs):
-        start = time.time()
-        value = fn(*args, **kwargs)
-        timings[name] = round(time.time() - start, 1)
-        _log(f"{name}: {timings[name]} s")
-        return value
-
-    timed("pretrain", pretrain, config, out)
-    coverages = {}
-    methods: dict[str, Any] = {}
-    for method in METHODS:
-        timed(f"rollout_{method}", rollout, config, out, method)
-        coverages[method] = json.loads((out / "datasets" / f"coverage_{method}.json").read_text())
-        timed(f"train_{method}", train, config, out, method)
-    for method in METHODS:
-        methods[method] = timed(f"eval_{method}", evaluate_decoder, env_name, out / "decoders" / f"{method}.pt",
-                                config.eval, label=f"eval {method}")
-    timings["total"] = round(sum(timings.values()), 1)
+    start = time.time()
+    pool = multiprocessing.get_context("spawn").Pool(1)
+    try:
+        ablation = pool.apply_async(_ablation, (config, out))
+        _log(f"random-policy ablation: beside pre-training, log {out / 'ablation.log'}")
+        _timed(timings, "pretrain", pretrain, config, out)
+        methods = {"ours": _method_stages(config, out, "ours", timings)}
+        methods["random"], ablation_timings = ablation.get()
+    finally:
+        pool.terminate()  # an error or Ctrl-C in this process stops the ablation too; its outputs are atomic
+        pool.join()
+    timings.update(ablation_timings)
+    timings["total"] = round(time.time() - start, 1)
+    coverages = {m: json.loads((out / "datasets" / f"coverage_{m}.json").read_text()) for m in METHODS}
     results = {
         "env": envs.env_id(env_name),
         "preset": preset,
