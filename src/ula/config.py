@@ -45,6 +45,7 @@ def _default() -> RunConfig:
                                 sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3)),
         rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
+        select=SelectConfig(candidates=3),
         eval=EvalConfig(n_placements=10),
     )
 
