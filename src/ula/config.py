@@ -68,7 +68,7 @@ def _reproduce() -> RunConfig:
     16k SAC steps (snapshots every 2k, the last 5 rolled out), 100 autoencoder epochs, 2 placements per seed and
     a simulated human that weighs at most 25 candidates per decision (11 for a 1-D latent, 5 x 5 for Pushing's
     2-D one). SAC keeps the learning rate 3e-4 and the 1-step returns that the grid in docs/reproduce was run
-    with (``default`` has 1e-3 and 3-step returns).
+    with, and each cell trains one autoencoder (``default`` has 1e-3, 3-step returns and the best of three).
     """
     return RunConfig(
         pretrain=PretrainConfig(total_steps=16_000, checkpoint_every=2_000, sac=SACConfig(target_entropy=-3.5)),

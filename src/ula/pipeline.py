@@ -6,6 +6,9 @@ Run directory::
     DIR/pretrain/                      SAC checkpoints, snapshots, TensorBoard logs (see ula.pretrain)
     DIR/datasets/{ours,random}.h5      rollouts (see ula.data), with coverage_{ours,random}.json
     DIR/decoders/{ours,random}.pt      decoder artifacts (see ula.latent)
+    DIR/decoders/candidates/           with decoder selection: every candidate, and
+    DIR/decoders/selection_*.json      their selection scores and the choice
+    DIR/ablation.log                   output of the random-policy ablation (runs beside pre-training)
     DIR/results.json                   evaluation of every method, stage timings
 
 Every stage skips work whose output already exists, so an interrupted ``run`` resumes where it stopped.
