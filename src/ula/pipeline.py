@@ -102,22 +102,23 @@ def train(config: RunConfig, out: Path, method: str = "ours", force: bool = Fals
     if path.exists() and not force:
         return path
     sel = config.select
+    record_path = out / "decoders" / f"selection_{method}.json"
     if sel.candidates == 1:
+        record_path.unlink(missing_ok=True)  # no stale record of an earlier selection
         return _train_one(config, out, method, config.latent.seed, path, force=force)
-    env_name = config.pretrain.env
+    ecfg = dataclasses.replace(config.eval, n_placements=sel.n_placements, placement_seed=sel.placement_seed)
     scores, seeds = [], []
     for i in range(sel.candidates):
         seed = config.latent.seed + 1000 * i
         candidate = _train_one(config, out, method, seed, out / "decoders" / "candidates" / f"{method}_{i}.pt",
                                force=force)
-        ecfg = EvalConfig(n_placements=sel.n_placements, placement_seed=sel.placement_seed, human=config.eval.human)
-        result = evaluate_decoder(env_name, candidate, ecfg, label=f"select {method} {i}")
+        result = evaluate_decoder(config.pretrain.env, candidate, ecfg, label=f"select {method} {i}")
         scores.append(result["mean_final_error"])
         seeds.append(seed)
         _log(f"candidate {i} (seed {seed}): selection final error {scores[-1] * 100:.2f} cm")
     best = int(np.argmin(scores))
     record = {"chosen": best, "seeds": seeds, "mean_final_error": scores, "config": to_dict(sel)}
-    (out / "decoders" / f"selection_{method}.json").write_text(json.dumps(record, indent=2))
+    record_path.write_text(json.dumps(record, indent=2))
     tmp = path.with_suffix(".pt.tmp")
     shutil.copyfile(out / "decoders" / "candidates" / f"{method}_{best}.pt", tmp)
     tmp.replace(path)  # atomic: an interrupted copy never leaves a partial decoder behind
