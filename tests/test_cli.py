@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +77,27 @@ def test_second_run_resumes_every_stage(quick_run, tmp_path, cli):
     results = json.loads((out / "results.json").read_text())
     first = json.loads((quick_run / "results.json").read_text())
     assert results["methods"]["ours"]["final_error"] == first["methods"]["ours"]["final_error"]
+
+
+def test_ctrl_c_stops_the_run_and_its_ablation_and_a_rerun_resumes(tmp_path, cli):
+    preset = tmp_path / "longer.json"
+    preset.write_text(json.dumps({"base": "quick", "pretrain": {"total_steps": 2400}}))
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "ula.cli", "run", "opening", "--preset", str(preset), "--out", str(out)]
+    proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # its own process group, as a terminal's Ctrl-C reaches it
+    deadline = time.time() + 120
+    while not (out / "pretrain" / "checkpoint" / "progress.json").exists() and time.time() < deadline:
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGINT)  # the whole group: main process and ablation worker
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert stderr.strip().splitlines()[-1].startswith("ula: interrupted")
+    assert "Traceback" not in stderr and "Process" not in stderr, stderr
+    assert not (out / "results.json").exists()
+    resumed = cli("run", "opening", "--preset", str(preset), "--out", str(out), cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert json.loads((out / "pretrain" / "checkpoint" / "progress.json").read_text())["steps"] == 2400
 
 
 def test_eval_subcommand(quick_run, tmp_path, cli):

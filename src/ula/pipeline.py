@@ -21,6 +21,7 @@ import dataclasses
 import json
 import multiprocessing
 import shutil
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -172,6 +173,11 @@ def _ablation(config: RunConfig, out: Path) -> tuple[dict[str, Any], dict[str, f
     return result, timings
 
 
+def _ignore_sigint() -> None:
+    """Worker setup: Ctrl-C is this process's to handle; it stops the worker with ``Pool.terminate``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]:
     """Pre-train, roll out, train and evaluate 'ours' and the random-policy ablation; writes results.json.
 
@@ -184,7 +190,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
     env_name = config.pretrain.env
     timings: dict[str, float] = {}
     start = time.time()
-    pool = multiprocessing.get_context("spawn").Pool(1)
+    pool = multiprocessing.get_context("spawn").Pool(1, initializer=_ignore_sigint)
     try:
         ablation = pool.apply_async(_ablation, (config, out))
         _log(f"random-policy ablation: beside pre-training, log {out / 'ablation.log'}")
