@@ -87,7 +87,9 @@ def test_ctrl_c_stops_the_run_and_its_ablation_and_a_rerun_resumes(tmp_path, cli
     proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)  # its own process group, as a terminal's Ctrl-C reaches it
     deadline = time.time() + 120
-    while not (out / "pretrain" / "checkpoint" / "progress.json").exists() and time.time() < deadline:
+    # Wait until pre-training has checkpointed and the ablation worker is up (it writes its log once started).
+    checkpoint, log = out / "pretrain" / "checkpoint" / "progress.json", out / "ablation.log"
+    while not (checkpoint.exists() and log.exists()) and time.time() < deadline:
         time.sleep(0.1)
     os.killpg(proc.pid, signal.SIGINT)  # the whole group: main process and ablation worker
     _, stderr = proc.communicate(timeout=60)
