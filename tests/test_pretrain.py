@@ -60,6 +60,7 @@ def test_tiny_run_writes_checkpoints_and_snapshots(pretrain_dir):
     snaps = sorted(p.name for p in (pretrain_dir / "snapshots").glob("policy_*.pt"))
     assert snaps == ["policy_00000100.pt", "policy_00000200.pt", "policy_00000300.pt"]
     assert (pretrain_dir / "policy.pt").exists()
+    assert sorted(p.name for p in pretrain_dir.iterdir()) == ["checkpoint", "policy.pt", "snapshots", "tb"]
     assert any((pretrain_dir / "tb").rglob("events.out.tfevents.*"))
     state = np.load(ckpt / "state.npz")
     assert int(state["count"]) == 300
@@ -92,6 +93,36 @@ def test_resume_continues_instead_of_starting_over(pretrain_dir, tmp_path):
     assert int(np.load(out / "checkpoint" / "state.npz")["count"]) == 400
     snaps = sorted(p.name for p in (out / "snapshots").glob("policy_*.pt"))
     assert snaps[-1] == "policy_00000400.pt" and len(snaps) == 4
+
+
+@pytest.fixture(scope="module")
+def newer_checkpoint(pretrain_dir, tmp_path_factory) -> Path:
+    """The checkpoint of ``pretrain_dir`` trained on to 400 steps."""
+    out = copy_run(pretrain_dir, tmp_path_factory.mktemp("newer"))
+    Pretrainer(tiny(400), out).run()
+    return out / "checkpoint"
+
+
+@pytest.mark.parametrize("moved_aside", [False, True])  # killed before / between the two renames of the swap
+def test_whole_checkpoint_written_aside_is_taken_up_after_a_kill(pretrain_dir, newer_checkpoint, tmp_path,
+                                                                  moved_aside):
+    out = copy_run(pretrain_dir, tmp_path)
+    shutil.copytree(newer_checkpoint, out / "checkpoint.next")
+    if moved_aside:
+        (out / "checkpoint").rename(out / "checkpoint.old")
+    model = Pretrainer(tiny(400), out)._resume()
+    assert model.num_timesteps == 400
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith("checkpoint")) == ["checkpoint"]
+
+
+def test_half_written_checkpoint_is_discarded_and_the_previous_one_resumed(pretrain_dir, tmp_path):
+    out = copy_run(pretrain_dir, tmp_path)
+    half = out / "checkpoint.next"
+    half.mkdir()
+    (half / "model.zip").write_bytes(b"killed while writing")
+    model = Pretrainer(tiny(400), out)._resume()
+    assert model.num_timesteps == 300
+    assert not half.exists()
 
 
 def test_resumed_run_has_the_replay_capacity_of_a_fresh_run(pretrain_dir, tmp_path):

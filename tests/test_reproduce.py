@@ -16,7 +16,8 @@ import pytest
 from ula.cli import main as cli_main
 from ula.errors import ConfigError
 from ula.experiments import cells, preset, report, reproduce, stats
-from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, TaskGraph, write_json_atomic
+from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, TaskGraph
+from ula.files import write_json_atomic
 
 # ----- statistics -------------------------------------------------------------------------------------------
 
@@ -146,7 +147,8 @@ def test_second_run_skips_finished_tasks(tmp_path):
 KILL_SCRIPT = """
 import json, os, signal, sys
 from pathlib import Path
-from ula.experiments.runner import TaskGraph, write_json_atomic
+from ula.experiments.runner import TaskGraph
+from ula.files import write_json_atomic
 folder = Path(sys.argv[1])
 def work(task):
     write_json_atomic(folder / "first.json", {"ok": 1}) if task == "first" else None

@@ -16,7 +16,6 @@ Errors print one line (``ula: error: ...``) and exit with status 2; no traceback
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -70,6 +69,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 
     from ula import envs, pipeline
     from ula.config import load_preset
+    from ula.files import write_json_atomic
 
     if args.command in ("teleop", "study"):
         from ula.teleop import cli as teleop_cli
@@ -106,7 +106,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg)
         out.mkdir(parents=True, exist_ok=True)
         path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
-        path.write_text(json.dumps(result, indent=2))
+        write_json_atomic(path, result)
         print(f"final error {result['mean_final_error'] * 100:.2f} +- {result['std_final_error'] * 100:.2f} cm, "
               f"closest {result['mean_closest_error'] * 100:.2f} cm over {result['n']} episodes -> {path}")
     return 0

@@ -32,6 +32,7 @@ from ula import data, envs, latent
 from ula.config import RunConfig, to_dict
 from ula.errors import ArtifactError
 from ula.evaluate import EvalConfig, evaluate
+from ula.files import write_json_atomic
 from ula.pretrain import Pretrainer
 
 METHODS = ("ours", "random")
@@ -86,7 +87,7 @@ def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = Fa
         dataset = data.collect(env_name, policies, cfg.n_pairs, seed=500_000 + cfg.seed * 10_000, source=source)
         dataset.save(path)
     cov = data.coverage(dataset, coverage_edges(config.pretrain.env))
-    (out / "datasets" / f"coverage_{method}.json").write_text(json.dumps(cov, indent=2))
+    write_json_atomic(out / "datasets" / f"coverage_{method}.json", cov)
     _log(f"dataset {path} ({method}):\n{data.format_coverage(cov)}")
     return dataset
 
@@ -119,7 +120,7 @@ def train(config: RunConfig, out: Path, method: str = "ours", force: bool = Fals
         _log(f"candidate {i} (seed {seed}): selection final error {scores[-1] * 100:.2f} cm")
     best = int(np.argmin(scores))
     record = {"chosen": best, "seeds": seeds, "mean_final_error": scores, "config": to_dict(sel)}
-    record_path.write_text(json.dumps(record, indent=2))
+    write_json_atomic(record_path, record)
     tmp = path.with_suffix(".pt.tmp")
     shutil.copyfile(out / "decoders" / "candidates" / f"{method}_{best}.pt", tmp)
     tmp.replace(path)  # atomic: an interrupted copy never leaves a partial decoder behind
@@ -186,7 +187,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(to_dict(config), indent=2))
+    write_json_atomic(out / "config.json", to_dict(config))
     env_name = config.pretrain.env
     timings: dict[str, float] = {}
     start = time.time()
@@ -214,7 +215,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
                       if (p := out / "decoders" / f"selection_{m}.json").exists()},
         "timings_s": timings,
     }
-    (out / "results.json").write_text(json.dumps(results, indent=2))
+    write_json_atomic(out / "results.json", results)
     for method in METHODS:
         m = methods[method]
         _log(f"{method:>7}: final error {m['mean_final_error'] * 100:.2f} +- {m['std_final_error'] * 100:.2f} cm, "

@@ -4,6 +4,7 @@ Layout of a pre-training directory::
 
     pretrain/
       checkpoint/model.zip, replay.pkl, state.npz, progress.json   latest resumable state
+      checkpoint.next/, checkpoint.old/                            only while a checkpoint is being swapped in
       snapshots/policy_<steps>.pt                                   policies kept for rollouts
       tb/                                                           TensorBoard logs
       policy.pt                                                     final policy
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +25,7 @@ from tqdm import tqdm
 
 from ula import envs
 from ula.errors import ArtifactError, ConfigError
+from ula.files import write_text_atomic
 from ula.reward import IntrinsicReward, RewardConfig
 
 
@@ -223,22 +226,44 @@ class Pretrainer:
         )
 
     def save_checkpoint(self, model) -> None:
-        """Write the resumable state atomically enough: files first, progress.json last."""
-        self.ckpt.mkdir(parents=True, exist_ok=True)
-        self.snapshots.mkdir(parents=True, exist_ok=True)
+        """Write the resumable state so that a kill at any moment leaves one whole checkpoint.
+
+        The files go to ``checkpoint.next/``, ``progress.json`` last; then :meth:`_settle` swaps that folder in
+        for ``checkpoint/``. Until the swap the previous checkpoint stays whole.
+        """
+        nxt = self.ckpt.with_name("checkpoint.next")
+        shutil.rmtree(nxt, ignore_errors=True)  # a half-written one from a killed run
+        nxt.mkdir(parents=True)
         steps = int(model.num_timesteps)
-        model.save(self.ckpt / "model.zip")
-        model.save_replay_buffer(self.ckpt / "replay.pkl")
+        model.save(nxt / "model.zip")
+        model.save_replay_buffer(nxt / "replay.pkl")
         reward_state = self.env.reward_fn.state_dict()
-        np.savez(self.ckpt / "state.npz", buffer=reward_state["buffer"], count=reward_state["count"])
-        model.policy.save(self.snapshots / f"policy_{steps:08d}.pt")
-        tmp = self.ckpt / "progress.json.tmp"
-        tmp.write_text(json.dumps({"steps": steps, "config": asdict(self.config)}, indent=2, default=str))
-        os.replace(tmp, self.ckpt / "progress.json")
+        np.savez(nxt / "state.npz", buffer=reward_state["buffer"], count=reward_state["count"])
+        _save_policy(model.policy, self.snapshots / f"policy_{steps:08d}.pt")
+        write_text_atomic(nxt / "progress.json",
+                          json.dumps({"steps": steps, "config": asdict(self.config)}, indent=2, default=str))
+        self._settle()
+
+    def _settle(self) -> None:
+        """Put the newest whole checkpoint in ``checkpoint/`` and remove the folders aside.
+
+        ``checkpoint.next/`` is whole once it holds ``progress.json`` (written last, atomically); only then is
+        ``checkpoint/`` moved aside to ``checkpoint.old/``, so a kill between the two renames still leaves the
+        whole new one to take up.
+        """
+        nxt, old = self.ckpt.with_name("checkpoint.next"), self.ckpt.with_name("checkpoint.old")
+        if (nxt / "progress.json").exists():
+            if self.ckpt.exists():
+                shutil.rmtree(old, ignore_errors=True)
+                self.ckpt.rename(old)
+            nxt.rename(self.ckpt)
+        for aside in (nxt, old):
+            shutil.rmtree(aside, ignore_errors=True)
 
     def _resume(self):
         from stable_baselines3 import SAC
 
+        self._settle()
         progress = self.ckpt / "progress.json"
         if not progress.exists():
             return None
@@ -307,5 +332,13 @@ class Pretrainer:
             model.learn(remaining, callback=cb.callback, reset_num_timesteps=False, tb_log_name="sac")
             self.save_checkpoint(model)
             self.episode_objects = cb.episode_objects
-        model.policy.save(final)
+        _save_policy(model.policy, final)
         return final
+
+
+def _save_policy(policy, path: Path) -> None:
+    """Save an SB3 policy to ``path`` atomically (a kill midway leaves no half-written file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    policy.save(tmp)
+    os.replace(tmp, path)

@@ -31,7 +31,7 @@ from ula import data, envs, latent, pipeline
 from ula.config import RunConfig, load_preset, to_dict
 from ula.errors import ConfigError
 from ula.evaluate import evaluate
-from ula.experiments.runner import write_json_atomic
+from ula.files import write_json_atomic
 from ula.pretrain import PretrainConfig
 
 ENVIRONMENTS = ("opening", "pouring", "scooping", "pushing", "reaching")

@@ -22,7 +22,7 @@ import numpy as np
 from ula.data import Dataset
 from ula.experiments import stats
 from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, UNITS, ReproduceConfig, cell_dir, dataset_path, grid
-from ula.experiments.runner import write_json_atomic
+from ula.files import write_json_atomic, write_text_atomic
 
 TELEOPS = ("teleop_0", "teleop_0.01", "teleop_0.1")
 CLAIMS = {
@@ -253,10 +253,7 @@ random-policy ablation.
         text += f"\n## Missing cells\n\n{len(missing)} cell(s) have no result: {', '.join(missing)}.\n"
     if run_info.get("errors"):
         text += "\n## Errors\n\n" + "\n".join(f"- `{k}`: {v}" for k, v in run_info["errors"].items()) + "\n"
-    path = out / "report.md"
-    tmp = out / ".report.md.tmp"
-    tmp.write_text(text)
-    tmp.replace(path)
+    path = write_text_atomic(out / "report.md", text)
     claims_json = [{**r.comparison.__dict__, **{k: v for k, v in r.__dict__.items() if k != "comparison"}}
                    for r in rows]
     write_json_atomic(out / "claims.json", {"rows": claims_json, "table": records, "figure": fig_path.name})

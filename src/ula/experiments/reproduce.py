@@ -11,7 +11,8 @@ from typing import Any
 
 from ula.errors import ConfigError
 from ula.experiments import cells, report
-from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, TaskGraph, default_jobs, write_json_atomic
+from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, TaskGraph, default_jobs
+from ula.files import write_json_atomic
 
 # Fields that change what a cell computes: a directory made with other values is refused (envs, seeds and
 # methods may change: they only add or leave out cells).

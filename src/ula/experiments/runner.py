@@ -8,7 +8,6 @@ in a pool of worker processes (``spawn``: no inherited threads), each with one t
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -20,23 +19,6 @@ from typing import Any, Generic, TypeVar
 T = TypeVar("T")
 
 CACHED, DONE, FAILED, BLOCKED = "cached", "done", "failed", "blocked"
-
-
-def write_json_atomic(path: Path, obj: Any) -> Path:
-    """Write ``obj`` as JSON to ``path`` so that ``path`` either holds the whole document or does not exist."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w") as f:
-            json.dump(obj, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
 
 
 def default_jobs() -> int:

@@ -1,0 +1,36 @@
+"""Atomic file output: a file either holds the whole document or does not exist.
+
+Every output is written to a temporary file in the same folder and renamed into place (``os.replace`` is atomic
+on POSIX), so a process killed midway, or Ctrl-C, never leaves a half-written file behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically; returns ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_json_atomic(path: Path, obj: Any) -> Path:
+    """Write ``obj`` as indented JSON to ``path`` atomically; returns ``path``.
+
+    The document is serialised before anything is written, so an object that is not JSON leaves no file.
+    """
+    return write_text_atomic(path, json.dumps(obj, indent=2))
