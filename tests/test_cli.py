@@ -83,7 +83,11 @@ def test_ctrl_c_stops_the_run_and_its_ablation_and_a_rerun_resumes(tmp_path, cli
     preset = tmp_path / "longer.json"
     preset.write_text(json.dumps({"base": "quick", "pretrain": {"total_steps": 2400}}))
     out = tmp_path / "run"
-    args = [sys.executable, "-m", "ula.cli", "run", "opening", "--preset", str(preset), "--out", str(out)]
+    # Ctrl-C raises KeyboardInterrupt, as in a terminal, even where this test runner was started in the
+    # background and so inherited SIGINT ignored (Python then keeps it ignored).
+    entry = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+             "from ula.cli import main; sys.exit(main())")
+    args = [sys.executable, "-c", entry, "run", "opening", "--preset", str(preset), "--out", str(out)]
     proc = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)  # its own process group, as a terminal's Ctrl-C reaches it
     deadline = time.time() + 120

@@ -145,7 +145,7 @@ def test_second_run_skips_finished_tasks(tmp_path):
 
 
 KILL_SCRIPT = """
-import json, os, signal, sys
+import os, signal, sys
 from pathlib import Path
 from ula.experiments.runner import TaskGraph
 from ula.files import write_json_atomic
@@ -153,9 +153,9 @@ folder = Path(sys.argv[1])
 def work(task):
     write_json_atomic(folder / "first.json", {"ok": 1}) if task == "first" else None
     if task == "second":
-        # killed while the document is being written: after some bytes are out, before the rename
-        json.JSONEncoder.default = lambda self, o: os.kill(os.getpid(), signal.SIGKILL)
-        write_json_atomic(folder / "second.json", {"final_error": [0.1] * 5000, "late": object()})
+        # killed while the document is being written: after the bytes are out, before the rename
+        os.fsync = lambda fd: os.kill(os.getpid(), signal.SIGKILL)
+        write_json_atomic(folder / "second.json", {"final_error": [0.1] * 5000})
 TaskGraph(tasks={"first": "first", "second": "second"}, deps=lambda t: ["first"] if t == "second" else [],
           output=lambda t: folder / f"{t}.json", work=work).run(jobs=1)
 """
