@@ -198,8 +198,11 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
         _timed(timings, "pretrain", pretrain, config, out)
         methods = {"ours": _method_stages(config, out, "ours", timings)}
         methods["random"], ablation_timings = ablation.get()
-    finally:
+        pool.close()  # the worker exits on its own and cleans up after itself
+    except BaseException:
         pool.terminate()  # an error or Ctrl-C in this process stops the ablation too; its outputs are atomic
+        raise
+    finally:
         pool.join()
     timings.update(ablation_timings)
     timings["total"] = round(time.time() - start, 1)
