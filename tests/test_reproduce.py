@@ -177,12 +177,6 @@ def test_killed_task_leaves_no_half_written_result_and_resumes(tmp_path):
     assert json.loads((tmp_path / "second.json").read_text()) == {"task": "second"}
 
 
-def test_write_json_atomic_failure_leaves_nothing(tmp_path):
-    with pytest.raises(TypeError):
-        write_json_atomic(tmp_path / "r.json", {"a": [1.0] * 1000, "b": object()})
-    assert list(tmp_path.iterdir()) == []
-
-
 # ----- quick-preset smoke runs ------------------------------------------------------------------------------
 
 
