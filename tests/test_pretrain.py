@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -123,6 +124,16 @@ def test_half_written_checkpoint_is_discarded_and_the_previous_one_resumed(pretr
     model = Pretrainer(tiny(400), out)._resume()
     assert model.num_timesteps == 300
     assert not half.exists()
+
+
+def test_resumed_run_keeps_n_step_returns(tmp_path, recwarn):
+    config = PretrainConfig(total_steps=150, checkpoint_every=150, progress=False,
+                            sac=dataclasses.replace(SAC_TINY, n_steps=3))
+    Pretrainer(config, tmp_path).run()
+    model = Pretrainer(config, tmp_path)._resume()
+    assert model.n_steps == 3
+    assert model.replay_buffer.n_steps == 3 and model.replay_buffer.gamma == SAC_TINY.gamma
+    assert not [w for w in recwarn if "n_steps" in str(w.message)]
 
 
 def test_resumed_run_has_the_replay_capacity_of_a_fresh_run(pretrain_dir, tmp_path):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -269,7 +270,11 @@ class Pretrainer:
             return None
         try:
             saved = json.loads(progress.read_text())
-            model = SAC.load(self.ckpt / "model.zip", env=self.env, device="cpu")
+            with warnings.catch_warnings():
+                # The saved model names its n-step buffer class, so SB3 warns that ``n_steps`` is ignored; the
+                # buffer class and its kwargs (n_steps, gamma) come back from the file all the same.
+                warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored", category=UserWarning)
+                model = SAC.load(self.ckpt / "model.zip", env=self.env, device="cpu")
             model.load_replay_buffer(self.ckpt / "replay.pkl")
             state = np.load(self.ckpt / "state.npz")
             self.env.reward_fn.load_state_dict({"buffer": state["buffer"], "count": int(state["count"])})
