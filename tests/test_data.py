@@ -33,7 +33,7 @@ def small_dataset(n: int = 12, seed: int = 0) -> data.Dataset:
 def test_save_load_round_trip(tmp_path):
     ds = small_dataset()
     path = ds.save(tmp_path / "sub" / "d.h5")
-    assert path.exists() and not path.with_suffix(".h5.tmp").exists()
+    assert [p.name for p in path.parent.iterdir()] == ["d.h5"]  # no temporary file left beside it
     back = data.Dataset.load(path)
     for name in ("observations", "actions", "next_observations", "episode"):
         np.testing.assert_array_equal(getattr(back, name), getattr(ds, name))

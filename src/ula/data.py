@@ -27,6 +27,7 @@ import numpy as np
 import ula
 from ula import envs
 from ula.errors import ArtifactError, ConfigError
+from ula.files import atomic_path
 
 FORMAT = "ula-dataset"
 FORMAT_VERSION = 1
@@ -73,9 +74,7 @@ class Dataset:
 
     def save(self, path: Path) -> Path:
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        with h5py.File(tmp, "w") as f:
+        with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
             for name in ("observations", "actions", "next_observations"):
                 f.create_dataset(name, data=getattr(self, name), compression="gzip")
             f.create_dataset("episode", data=self.episode.astype(np.int32))
@@ -88,7 +87,6 @@ class Dataset:
                 ula_version=ula.__version__,
                 created=time.strftime("%Y-%m-%dT%H:%M:%S"),
             )
-        tmp.replace(path)
         return path
 
     @classmethod

@@ -21,6 +21,7 @@ import ula
 from ula.data import Dataset
 from ula.envs import StateLayout, robot
 from ula.errors import ArtifactError, ConfigError
+from ula.files import atomic_path
 
 FORMAT = "ula-decoder"
 FORMAT_VERSION = 1
@@ -141,10 +142,8 @@ class Decoder:
 
     def save(self, path: Path) -> Path:
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        torch.save({"meta": self.meta, "state_dict": self.net.state_dict()}, tmp)
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            torch.save({"meta": self.meta, "state_dict": self.net.state_dict()}, tmp)
         return path
 
     @classmethod

@@ -32,7 +32,7 @@ from ula import data, envs, latent
 from ula.config import RunConfig, to_dict
 from ula.errors import ArtifactError
 from ula.evaluate import EvalConfig, evaluate
-from ula.files import write_json_atomic
+from ula.files import atomic_path, write_json_atomic
 from ula.pretrain import Pretrainer
 
 METHODS = ("ours", "random")
@@ -121,9 +121,8 @@ def train(config: RunConfig, out: Path, method: str = "ours", force: bool = Fals
     best = int(np.argmin(scores))
     record = {"chosen": best, "seeds": seeds, "mean_final_error": scores, "config": to_dict(sel)}
     write_json_atomic(record_path, record)
-    tmp = path.with_suffix(".pt.tmp")
-    shutil.copyfile(out / "decoders" / "candidates" / f"{method}_{best}.pt", tmp)
-    tmp.replace(path)  # atomic: an interrupted copy never leaves a partial decoder behind
+    with atomic_path(path) as tmp:  # an interrupted copy never leaves a partial decoder behind
+        shutil.copyfile(out / "decoders" / "candidates" / f"{method}_{best}.pt", tmp)
     _log(f"decoder {path}: candidate {best} of {sel.candidates}")
     return path
 

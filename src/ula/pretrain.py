@@ -13,7 +13,6 @@ Layout of a pre-training directory::
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -26,7 +25,7 @@ from tqdm import tqdm
 
 from ula import envs
 from ula.errors import ArtifactError, ConfigError
-from ula.files import write_text_atomic
+from ula.files import atomic_path, write_text_atomic
 from ula.reward import IntrinsicReward, RewardConfig
 
 
@@ -193,6 +192,7 @@ class Pretrainer:
         self.config = config
         self.out = Path(out)
         self.ckpt = self.out / "checkpoint"
+        self.ckpt_next, self.ckpt_old = self.out / "checkpoint.next", self.out / "checkpoint.old"
         self.snapshots = self.out / "snapshots"
         self.env = make_training_env(config)
         self.layout = self.env.unwrapped.layout
@@ -232,7 +232,7 @@ class Pretrainer:
         The files go to ``checkpoint.next/``, ``progress.json`` last; then :meth:`_settle` swaps that folder in
         for ``checkpoint/``. Until the swap the previous checkpoint stays whole.
         """
-        nxt = self.ckpt.with_name("checkpoint.next")
+        nxt = self.ckpt_next
         shutil.rmtree(nxt, ignore_errors=True)  # a half-written one from a killed run
         nxt.mkdir(parents=True)
         steps = int(model.num_timesteps)
@@ -240,7 +240,8 @@ class Pretrainer:
         model.save_replay_buffer(nxt / "replay.pkl")
         reward_state = self.env.reward_fn.state_dict()
         np.savez(nxt / "state.npz", buffer=reward_state["buffer"], count=reward_state["count"])
-        _save_policy(model.policy, self.snapshots / f"policy_{steps:08d}.pt")
+        with atomic_path(self.snapshots / f"policy_{steps:08d}.pt") as tmp:
+            model.policy.save(tmp)
         write_text_atomic(nxt / "progress.json",
                           json.dumps({"steps": steps, "config": asdict(self.config)}, indent=2, default=str))
         self._settle()
@@ -252,7 +253,7 @@ class Pretrainer:
         ``checkpoint/`` moved aside to ``checkpoint.old/``, so a kill between the two renames still leaves the
         whole new one to take up.
         """
-        nxt, old = self.ckpt.with_name("checkpoint.next"), self.ckpt.with_name("checkpoint.old")
+        nxt, old = self.ckpt_next, self.ckpt_old
         if (nxt / "progress.json").exists():
             if self.ckpt.exists():
                 shutil.rmtree(old, ignore_errors=True)
@@ -337,13 +338,6 @@ class Pretrainer:
             model.learn(remaining, callback=cb.callback, reset_num_timesteps=False, tb_log_name="sac")
             self.save_checkpoint(model)
             self.episode_objects = cb.episode_objects
-        _save_policy(model.policy, final)
+        with atomic_path(final) as tmp:
+            model.policy.save(tmp)
         return final
-
-
-def _save_policy(policy, path: Path) -> None:
-    """Save an SB3 policy to ``path`` atomically (a kill midway leaves no half-written file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    policy.save(tmp)
-    os.replace(tmp, path)

@@ -18,6 +18,7 @@ import numpy as np
 from ula.envs import robot
 from ula.envs.base import PandaTaskEnv
 from ula.envs.scene_spec import AXES, FREE_KEYS, SceneSpec, read_fields, spec_error, spec_file
+from ula.files import write_text_atomic
 
 _FREE, _HINGE, _SLIDE = (int(t) for t in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_HINGE,
                                             mujoco.mjtJoint.mjJNT_SLIDE))
@@ -61,10 +62,7 @@ def _scene_xml(file: Path, name: str, objects: Path) -> Path:
     digest = hashlib.sha256((text + objects.read_text()).encode()).hexdigest()[:16]
     out = Path(tempfile.gettempdir()) / "ula-scenes" / f"{name}-{digest}" / "scene.xml"
     if not out.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, out)  # atomic: concurrent makers never see half a file
+        write_text_atomic(out, text)  # concurrent makers never see half a file
     return out
 
 

@@ -19,7 +19,6 @@ Layout under the output directory::
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ from ula import data, envs, latent, pipeline
 from ula.config import RunConfig, load_preset, to_dict
 from ula.errors import ConfigError
 from ula.evaluate import evaluate
-from ula.files import write_json_atomic
+from ula.files import atomic_path, write_json_atomic
 from ula.pretrain import PretrainConfig
 
 ENVIRONMENTS = ("opening", "pouring", "scooping", "pushing", "reaching")
@@ -248,10 +247,8 @@ def _demos(task: Task, config: ReproduceConfig, out: Path) -> None:
     dataset = demos.collect_demos(task.env, m.demo_kind, config.n_pairs(task.name), seed=DEMO_SEED_BASE + task.seed,
                                   sigma=m.sigma)
     # The demo file may be completed in more than one write: finish it aside, then rename it into place.
-    path = output(task, out)
-    part = path.with_name(f".{path.name}.part")
-    dataset.save(part)
-    os.replace(part, path)
+    with atomic_path(output(task, out)) as part:
+        dataset.save(part)
 
 
 def dataset_path(out: Path, env: str, method: str, seed: int) -> Path:
