@@ -262,7 +262,7 @@ def test_presets_resolve_env_and_seed():
     cfg = run_config.load_preset("quick", "opening", 7)
     assert cfg.pretrain.env == "opening"
     assert cfg.pretrain.seed == cfg.rollout.seed == cfg.latent.seed == 7
-    assert run_config.load_preset("default", "opening", 0).pretrain.total_steps == 70_000
+    assert run_config.load_preset("default", "opening", 0).pretrain.total_steps == 100_000
 
 
 def test_preset_file_overrides_and_coerces(tmp_path):

@@ -41,11 +41,10 @@ class RunConfig:
 
 def _default() -> RunConfig:
     return RunConfig(
-        pretrain=PretrainConfig(total_steps=70_000, checkpoint_every=5_000,
-                                sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3)),
+        pretrain=PretrainConfig(total_steps=100_000, checkpoint_every=5_000,
+                                sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3, fused_adam=True)),
         rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
-        select=SelectConfig(candidates=3),
         eval=EvalConfig(n_placements=10),
     )
 

@@ -55,6 +55,9 @@ class SACConfig:
     """Entropy coefficient ('auto', 'auto_0.1' or a number as text)."""
     target_entropy: float | None = None
     """Target entropy for 'auto' (None: -action_dim). Higher keeps the policy more stochastic."""
+    fused_adam: bool = False
+    """Actor and critic Adam as torch's fused CPU kernel: the same update in fewer operations (~10 % more
+    SAC steps/s, ``benchmarks/bench_sac.py``), rounded differently, so a run differs from one without it."""
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps", "n_steps"):
@@ -219,7 +222,8 @@ class Pretrainer:
             n_steps=cfg.n_steps,
             ent_coef=ent_coef,
             target_entropy=cfg.target_entropy if cfg.target_entropy is not None else "auto",
-            policy_kwargs={"net_arch": list(cfg.hidden)},
+            policy_kwargs={"net_arch": list(cfg.hidden),
+                           "optimizer_kwargs": {"fused": True} if cfg.fused_adam else {}},
             tensorboard_log=str(self.out / "tb"),
             seed=self.config.seed,
             device="cpu",
