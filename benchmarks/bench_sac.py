@@ -2,8 +2,9 @@
 
     python benchmarks/bench_sac.py [--learned-steps 300]
 
-For each SAC setting (the ``default`` preset's and the ``quick`` preset's), with one torch thread (what
-``Pretrainer.run`` sets by default, ``PretrainConfig.torch_threads``) and with torch's default thread count, SAC is built exactly as ``ula.pretrain.Pretrainer`` builds it, runs
+For each SAC setting (the ``default`` preset's, the same with the other Adam implementation, the ``quick``
+preset's), with one torch thread (what ``Pretrainer.run`` sets by default, ``PretrainConfig.torch_threads``)
+and with torch's default thread count, SAC is built exactly as ``ula.pretrain.Pretrainer`` builds it, runs
 ``--learning-starts`` random steps, then ``--learned-steps`` steps with one gradient update each (or as many
 as fit in ``--budget`` seconds). A callback times every SAC step and, every 25 steps, a block of 10 steps of a
 second copy of the same pre-training env (intrinsic reward included, random actions) -- so "env alone" is
@@ -98,10 +99,13 @@ def main() -> None:
     rows = []
     for threads in sorted({1, ula_threads, default_threads}):
         torch.set_num_threads(threads)
-        for preset in ("default", "quick"):
+        # The default preset's SAC, the same with the other Adam implementation, and the quick preset's.
+        for preset, flip_adam in (("default", False), ("default", True), ("quick", False)):
             cfg = load_preset(preset, "opening", 0).pretrain
+            sac = dataclasses.replace(cfg.sac, learning_starts=args.learning_starts,
+                                      fused_adam=cfg.sac.fused_adam != flip_adam)
             cfg = dataclasses.replace(cfg, progress=False, total_steps=args.learning_starts + args.learned_steps,
-                                      sac=dataclasses.replace(cfg.sac, learning_starts=args.learning_starts))
+                                      sac=sac)
             rows.append((preset, threads, cfg.sac,
                          measure(cfg, args.learning_starts, args.learned_steps, args.budget)))
     torch.set_num_threads(default_threads)
@@ -110,7 +114,7 @@ def main() -> None:
     print(f"SAC (stable-baselines3) on the Opening pre-training env; {args.learning_starts} random + up to "
           f"{args.learned_steps} learned steps (or {args.budget:.0f} s) per row; torch threads: "
           f"ula pre-training {ula_threads}, torch's default here {default_threads}; {wall:.1f} s")
-    print(f"{'preset':8s} {'threads':>7s} {'nets':>9s} {'batch':>5s} | {'env alone /s':>12s} {'SAC random /s':>13s} "
+    print(f"{'preset':8s} {'threads':>7s} {'nets':>9s} {'batch':>5s} {'Adam':>5s} | {'env alone /s':>12s} {'SAC random /s':>13s} "
           f"{'SAC learning /s':>15s} {'(mean)':>7s} {'n':>4s} | {'SAC/env':>7s} {'env share':>9s}")
     for preset, threads, sac, t in rows:
         env_rate = 1.0 / np.median(t["env_only"])
@@ -118,10 +122,12 @@ def main() -> None:
         learn_rate = 1.0 / np.median(t["learning"])
         learn_mean = 1.0 / np.mean(t["learning"])
         nets = "x".join(str(h) for h in sac.hidden)
-        print(f"{preset:8s} {threads:7d} {nets:>9s} {sac.batch_size:5d} | {env_rate:12,.0f} {random_rate:13,.0f} "
+        adam = "fused" if sac.fused_adam else "plain"
+        print(f"{preset:8s} {threads:7d} {nets:>9s} {sac.batch_size:5d} {adam:>5s} | {env_rate:12,.0f} {random_rate:13,.0f} "
               f"{learn_rate:15,.1f} {learn_mean:7,.1f} {len(t['learning']):4d} | {env_rate / learn_rate:6.1f}x "
               f"{learn_rate / env_rate:9.1%}")
     print("rates from median step times; (mean): learning-phase rate from the mean step time, stalls included;")
+    print("Adam: fused = torch's fused CPU kernel (sac.fused_adam), plain = its default per-tensor loop.")
     print("n: learning steps timed. SAC/env: times slower than the env alone; env share: part of a learning-phase")
     print("step spent in the env.")
 
