@@ -40,6 +40,10 @@ class RunConfig:
 
 
 def _default() -> RunConfig:
+    """``ula run``'s default: 100k SAC steps with fused Adam, one autoencoder, 10 evaluation placements.
+
+    About 14.5 minutes on an idle 2-core machine; how each setting was chosen: docs/method.md.
+    """
     return RunConfig(
         pretrain=PretrainConfig(total_steps=100_000, checkpoint_every=5_000,
                                 sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3, fused_adam=True)),
@@ -66,8 +70,8 @@ def _reproduce() -> RunConfig:
     5 seeds x (6 pre-trainings + 20 demonstration sets + 31 cells) have to share under 2 h of a 2-core machine:
     16k SAC steps (snapshots every 2k, the last 5 rolled out), 100 autoencoder epochs, 2 placements per seed and
     a simulated human that weighs at most 25 candidates per decision (11 for a 1-D latent, 5 x 5 for Pushing's
-    2-D one). SAC keeps the learning rate 3e-4 and the 1-step returns that the grid in docs/reproduce was run
-    with, and each cell trains one autoencoder (``default`` has 1e-3, 3-step returns and the best of three).
+    2-D one). SAC keeps the learning rate 3e-4, the 1-step returns and the unfused Adam that the grid in
+    docs/reproduce was run with (``default`` has 1e-3, 3-step returns and fused Adam).
     """
     return RunConfig(
         pretrain=PretrainConfig(total_steps=16_000, checkpoint_every=2_000, sac=SACConfig(target_entropy=-3.5)),
