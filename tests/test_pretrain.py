@@ -136,6 +136,18 @@ def test_resumed_run_keeps_n_step_returns(tmp_path, recwarn):
     assert not [w for w in recwarn if "n_steps" in str(w.message)]
 
 
+@pytest.mark.parametrize("fused", [False, True])
+def test_fused_adam_is_used_by_a_fresh_and_a_resumed_run(tmp_path, fused):
+    config = PretrainConfig(total_steps=150, checkpoint_every=150, progress=False,
+                            sac=dataclasses.replace(SAC_TINY, fused_adam=fused))
+    Pretrainer(config, tmp_path).run()
+    resumed = Pretrainer(dataclasses.replace(config, total_steps=300), tmp_path)._resume()
+    for model in (Pretrainer(config, tmp_path / "fresh")._new_model(), resumed):
+        for optimizer in (model.actor.optimizer, model.critic.optimizer):
+            assert bool(optimizer.param_groups[0]["fused"]) is fused
+    assert resumed.actor.optimizer.state  # the resumed optimizer keeps its moments
+
+
 def test_resumed_run_has_the_replay_capacity_of_a_fresh_run(pretrain_dir, tmp_path):
     out = copy_run(pretrain_dir, tmp_path)
     resumed = Pretrainer(tiny(400), out)._resume()
