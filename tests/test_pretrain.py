@@ -19,8 +19,9 @@ from ula.reward import RewardConfig, entropy_term
 SAC_TINY = SACConfig(hidden=(16, 16), batch_size=32, learning_starts=100)
 
 
-def tiny(total_steps: int, **kwargs) -> PretrainConfig:
-    return PretrainConfig(total_steps=total_steps, checkpoint_every=100, progress=False, sac=SAC_TINY, **kwargs)
+def tiny(total_steps: int, checkpoint_every: int = 100, sac: SACConfig = SAC_TINY, **kwargs) -> PretrainConfig:
+    return PretrainConfig(total_steps=total_steps, checkpoint_every=checkpoint_every, progress=False, sac=sac,
+                          **kwargs)
 
 
 def copy_run(src: Path, tmp_path: Path) -> Path:
@@ -127,8 +128,7 @@ def test_half_written_checkpoint_is_discarded_and_the_previous_one_resumed(pretr
 
 
 def test_resumed_run_keeps_n_step_returns(tmp_path, recwarn):
-    config = PretrainConfig(total_steps=150, checkpoint_every=150, progress=False,
-                            sac=dataclasses.replace(SAC_TINY, n_steps=3))
+    config = tiny(150, checkpoint_every=150, sac=dataclasses.replace(SAC_TINY, n_steps=3))
     Pretrainer(config, tmp_path).run()
     model = Pretrainer(config, tmp_path)._resume()
     assert model.n_steps == 3
@@ -138,8 +138,7 @@ def test_resumed_run_keeps_n_step_returns(tmp_path, recwarn):
 
 @pytest.mark.parametrize("fused", [False, True])
 def test_fused_adam_is_used_by_a_fresh_and_a_resumed_run(tmp_path, fused):
-    config = PretrainConfig(total_steps=150, checkpoint_every=150, progress=False,
-                            sac=dataclasses.replace(SAC_TINY, fused_adam=fused))
+    config = tiny(150, checkpoint_every=150, sac=dataclasses.replace(SAC_TINY, fused_adam=fused))
     Pretrainer(config, tmp_path).run()
     resumed = Pretrainer(dataclasses.replace(config, total_steps=300), tmp_path)._resume()
     for model in (Pretrainer(config, tmp_path / "fresh")._new_model(), resumed):
