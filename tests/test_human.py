@@ -35,8 +35,14 @@ def test_max_candidates_shrinks_the_grid_to_an_odd_size_within_the_cap(grid, cap
     assert cfg.grid_size(dim) == size
 
 
+@pytest.mark.parametrize("dim, size", [(1, 11), (2, 3), (3, 3)])
+def test_two_stroke_plans_use_at_most_grid_inputs_per_stroke(dim, size):
+    assert HumanConfig(grid=11).grid_size(dim, cap=11) == size
+
+
 @pytest.mark.parametrize("kwargs", [{"grid": 4}, {"grid": 1}, {"grid": 2}, {"horizon": 0}, {"horizon": -1},
-                                    {"max_candidates": 2}])
+                                    {"max_candidates": 2}, {"detour": -2}, {"detour": 3}, {"detour": 4, "replan_every": 3},
+                                    {"detour": 4, "detour_gain": 0.0}])
 def test_human_config_validation(kwargs):
     with pytest.raises(ConfigError):
         HumanConfig(**kwargs)
@@ -161,6 +167,93 @@ def test_a_new_goal_is_looked_at_afresh(opening_env, decoder_factory, make_human
     human.decide(np.array([0.05]))
     human.decide(np.array([0.22]))
     assert len(calls) == 2
+
+
+DETOUR = HumanConfig(grid=5, horizon=2, detour=4, detour_gain=1e-3)
+SHUT = np.array([0.0])
+
+
+def test_simulate_continues_exactly_from_the_states_it_returns(opening_env, decoder_factory, make_human):
+    reset(opening_env)
+    human = make_human(opening_env, decoder_factory(opening_env, seed=3, scale=3.0), DETOUR)
+    z = human.strokes
+    plans = np.concatenate([np.repeat(z[:, None], 3, axis=1), np.repeat(z[::-1, None], 4, axis=1)], axis=1)
+    flat_costs, flat_errors, flat_end = human.simulate(GOAL, plans)
+    _, _, middle = human.simulate(GOAL, plans[:, :3])
+    costs, errors, end = human.simulate(GOAL, plans[:, 3:], start=middle)
+    np.testing.assert_array_equal(costs, flat_costs)
+    np.testing.assert_array_equal(errors, flat_errors)
+    for a, b in zip(end, flat_end):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(human.simulate(GOAL, np.repeat(human.candidates[:, None], 2, axis=1))[0],
+                                  human.lookahead(GOAL))
+
+
+def test_a_stalled_human_carries_out_a_two_stroke_plan_that_ends_where_it_predicted(opening_env, decoder_factory,
+                                                                                    make_human, monkeypatch):
+    opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.1, "placement": {"x": 0.62, "y": 0.0,
+                                                                                         "yaw": 0.0}})
+    human = make_human(opening_env, decoder_factory(opening_env, seed=3, scale=3.0), DETOUR)
+    base = opening_env.unwrapped
+    searches = []
+    simulate = human.simulate
+    monkeypatch.setattr(human, "simulate", lambda goal, plans, **kw: searches.append(len(plans)) or
+                        simulate(goal, plans, **kw))
+    monkeypatch.setattr(human, "lookahead", lambda goal: np.zeros(len(human.candidates)))  # no held z helps
+    start_error = abs(base.object_state()[0])
+    z, planned = human.decide(SHUT)
+    assert searches == [4, 20]  # z1 over the 4 non-zero inputs, then z2 over all 5 from each
+    assert np.all(z != 0.0)
+    inputs = [z]
+    obs = base.observation()
+    for step in range(2 * DETOUR.detour):
+        if step % DETOUR.replan_every == 0 and step > 0:
+            z, cost = human.decide(SHUT)
+            assert cost == planned
+            inputs.append(z)
+        obs, *_ = opening_env.step(human.decoder(z[None], obs)[0])
+    assert len(searches) == 2  # the plan runs without looking again
+    strokes = DETOUR.detour // DETOUR.replan_every
+    assert all(np.array_equal(i, inputs[0]) for i in inputs[:strokes])
+    assert all(np.array_equal(i, inputs[strokes]) for i in inputs[strokes:])
+    # What the plan predicted (the decoder runs in float32, batched there and one at a time here: contacts make
+    # the rounding show in the last digits)
+    assert human.cost(base.data, SHUT) == pytest.approx(planned, rel=1e-2)
+    assert abs(base.object_state()[0]) < start_error - DETOUR.detour_gain
+    human.decide(SHUT)  # the plan is done: a fresh decision
+    assert len(searches) > 2
+
+
+def test_a_fruitless_two_stroke_search_is_not_repeated_until_the_state_changes(opening_env, decoder_factory,
+                                                                              make_human, monkeypatch):
+    reset(opening_env)
+    human = make_human(opening_env, decoder_factory(opening_env, zero=True), DETOUR)
+    searches = []
+    simulate = human.simulate
+    monkeypatch.setattr(human, "simulate", lambda goal, plans, **kw: searches.append(len(plans)) or
+                        simulate(goal, plans, **kw))
+    monkeypatch.setattr(human, "lookahead", lambda goal: np.zeros(len(human.candidates)))
+    z, _ = human.decide(GOAL)
+    assert np.all(z == 0.0) and len(searches) == 2  # nothing moves the drawer: the stick stays released
+    human._rest = None  # skip the released-stick shortcut, to look at the search itself
+    human.decide(GOAL)
+    assert len(searches) == 2
+    human.reset()
+    human.decide(GOAL)
+    assert len(searches) == 4
+    opening_env.unwrapped.data.qpos[0] += 0.01  # the arm was moved: worth another look
+    human._rest = None
+    human.decide(GOAL)
+    assert len(searches) == 6
+
+
+def test_no_two_stroke_search_within_its_gain_of_the_goal(opening_env, decoder_factory, make_human, monkeypatch):
+    reset(opening_env)  # the drawer at 0.05
+    human = make_human(opening_env, decoder_factory(opening_env, zero=True), DETOUR)
+    monkeypatch.setattr(human, "simulate", lambda *a, **k: pytest.fail("searched"))
+    monkeypatch.setattr(human, "lookahead", lambda goal: np.zeros(len(human.candidates)))
+    z, _ = human.decide(np.array([0.05 + DETOUR.detour_gain / 2]))
+    assert np.all(z == 0.0)
 
 
 def test_decoder_for_another_env_is_refused(opening_env, decoder_factory):

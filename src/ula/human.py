@@ -12,6 +12,13 @@ contains z = 0 (the released stick), with the simulator as the transition model 
   s_O), so the goal's robot part is "end-effector at the object" (the same shaping as the pre-training
   reward), weighted so that object error dominates once the object moves. The same objective serves every
   method, so the comparison stays fair.
+* Detours: the greedy choice stalls where the goal is only reached by first moving away from it (a drawer that
+  must be pushed in a little for the hand to hook its handle, then pulled). With ``detour`` > 0, when no held z
+  lowers J the human also weighs two-stroke plans -- z1 held for ``detour`` steps, then z2 for as many, every
+  pair of the grid -- and, if the best one brings the object closer to the goal by more than ``detour_gain``,
+  carries out both strokes before deciding afresh, as a person tries a two-move manoeuvre when no single push
+  helps. A search that found nothing is not repeated until the state has changed. ``detour`` = 0 is the
+  greedy human alone.
 * Stopping: the human keeps the stick released (z = 0, which the decoder maps to zero velocity) unless some
   z lowers J by more than ``tolerance`` -- as a person lets go of the stick when no push helps. Once the
   stick is released and nothing moves, the human stays put (the same state gives the same choice).
@@ -32,6 +39,9 @@ from ula.envs.base import PandaTaskEnv
 from ula.errors import ConfigError
 from ula.latent import Decoder
 
+DETOUR_RETRY = 5e-3
+"""Change of the observation (rad, m) after which a two-stroke search that found nothing is tried again."""
+
 
 @dataclass(frozen=True)
 class HumanConfig:
@@ -51,15 +61,22 @@ class HumanConfig:
     """Threads of ``mujoco.rollout``."""
     rest_tolerance: float = 1e-6
     """Largest change of the state (rad, m) that counts as "nothing moved" after releasing the stick."""
+    detour: int = 0
+    """Control steps of each stroke of the two-stroke plans weighed when no held z lowers J (0: greedy only; a
+    multiple of ``replan_every``)."""
+    detour_gain: float = 0.005
+    """Least decrease of the object error (m, the state error's units) a two-stroke plan must bring."""
     max_candidates: int | None = None
     """Cap on the number of candidates grid^d per decision (None: no cap): the grid shrinks to the largest odd
     size within it, e.g. 25 keeps 11 values for a 1-D latent and 5 x 5 for a 2-D one. The look-ahead's cost is
     proportional to the candidates."""
 
-    def grid_size(self, latent_dim: int) -> int:
-        """Candidate values per dimension for a ``latent_dim``-D latent (``grid`` within ``max_candidates``)."""
+    def grid_size(self, latent_dim: int, cap: int | None = None) -> int:
+        """Candidate values per dimension for a ``latent_dim``-D latent: ``grid``, shrunk to the largest odd size
+        whose grid^d is within ``max_candidates`` and ``cap``."""
+        caps = [c for c in (self.max_candidates, cap) if c is not None]
         g = self.grid
-        while self.max_candidates is not None and g > 3 and g ** latent_dim > self.max_candidates:
+        while caps and g > 3 and g ** latent_dim > min(caps):
             g -= 2
         return g
 
@@ -70,6 +87,11 @@ class HumanConfig:
             raise ConfigError(f"human.horizon must be >= 1, got {self.horizon}")
         if self.replan_every < 1:
             raise ConfigError(f"human.replan_every must be >= 1, got {self.replan_every}")
+        if self.detour < 0 or self.detour % self.replan_every:
+            raise ConfigError(f"human.detour must be >= 0 and a multiple of human.replan_every "
+                              f"({self.replan_every}), got {self.detour}")
+        if not self.detour_gain > 0:
+            raise ConfigError(f"human.detour_gain must be > 0, got {self.detour_gain}")
         if self.max_candidates is not None and self.max_candidates < 3:
             raise ConfigError(f"human.max_candidates must be >= 3, got {self.max_candidates}")
 
@@ -97,6 +119,9 @@ class SimulatedHuman:
         self.decoder = decoder
         self.config = config
         self.candidates = latent_grid(config.grid_size(decoder.latent_dim), decoder.latent_dim)
+        # Strokes of the two-stroke plans: at most ``grid`` inputs each (11 for 1-D, 3 x 3 for 2-D), so that the
+        # pairs stay ~grid^2.
+        self.strokes = latent_grid(config.grid_size(decoder.latent_dim, cap=config.grid), decoder.latent_dim)
         self._pool = rollout.Rollout(nthread=config.threads)
         self._scratch = [mujoco.MjData(env.model) for _ in range(config.threads)]
         self._probe = mujoco.MjData(env.model)
@@ -104,6 +129,7 @@ class SimulatedHuman:
         # Full-physics state vectors are (time, qpos, qvel, act, ...): where the arm's joints and set-points are.
         self._state_q = 1 + env._arm_qpos
         self._state_act = 1 + env.model.nq + env.model.nv + env._arm_act
+        self.reset()
 
     def close(self) -> None:
         """Stop the look-ahead thread pool."""
@@ -116,15 +142,26 @@ class SimulatedHuman:
 
     def lookahead(self, goal: np.ndarray) -> np.ndarray:
         """J of every candidate z held for ``horizon`` control steps, re-decoded at every step."""
-        env, cfg = self.env, self.config
-        n = len(self.candidates)
+        plans = np.repeat(self.candidates[:, None, :], self.config.horizon, axis=1)
+        return self.simulate(goal, plans)[0]
+
+    def simulate(self, goal: np.ndarray, plans: np.ndarray, start: tuple[np.ndarray, ...] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+        """Run plans of inputs, (n, steps, d), one z per control step, from the current state or from ``start``.
+
+        Returns:
+            J and the object error at the end of each plan, and the end states (physics state, observation,
+            control) to continue from.
+        """
+        env = self.env
+        n = len(plans)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        states = np.repeat(env.physics_state()[None], n, axis=0)
-        obs = np.repeat(env.observation()[None], n, axis=0)
-        ctrl = np.repeat(env.data.ctrl[None], n, axis=0)
-        costs = np.empty(n)
-        for _ in range(cfg.horizon):
-            actions = self.decoder(self.candidates, obs)
+        if start is None:
+            start = (env.physics_state()[None], env.observation()[None], env.data.ctrl[None])
+        states, obs, ctrl = (np.repeat(x, n // len(x), axis=0) for x in start)
+        costs, errors = np.empty(n), np.empty(n)
+        for h in range(plans.shape[1]):
+            actions = self.decoder(plans[:, h], obs)
             previous = ctrl[:, env.arm_ctrl].copy()
             for i in range(n):
                 ctrl[i, env.arm_ctrl] = robot.guard_velocity(actions[i], obs[i, :7], env.control_dt, env.qd_limit)
@@ -138,22 +175,51 @@ class SimulatedHuman:
                 mujoco.mj_setState(env.model, self._probe, states[i], spec)
                 mujoco.mj_kinematics(env.model, self._probe)
                 obs[i] = env.observation(self._probe)
-                costs[i] = self.cost(self._probe, goal)
-        return costs
+                if h == plans.shape[1] - 1:
+                    costs[i] = self.cost(self._probe, goal)
+                    errors[i] = np.linalg.norm(env.object_state(self._probe)[self._err] - goal)
+        return costs, errors, (states, obs, ctrl)
 
     def reset(self) -> None:
-        """Forget the previous decision (call at the start of an episode)."""
+        """Forget the previous decisions and plans (call at the start of an episode)."""
         self._rest: tuple[np.ndarray, np.ndarray, float] | None = None
+        self._plan: list[tuple[np.ndarray, float]] = []
+        self._failed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _detour(self, goal: np.ndarray) -> bool:
+        """Search the two-stroke plans; queue the best one if it brings the object closer to the goal by more than
+        ``detour_gain`` (returns whether it did)."""
+        cfg = self.config
+        now = float(np.linalg.norm(self.env.object_state()[self._err] - goal))
+        obs = self.env.observation()
+        if now <= cfg.detour_gain or (self._failed is not None and np.array_equal(goal, self._failed[1])
+                                      and np.max(np.abs(obs - self._failed[0])) < DETOUR_RETRY):
+            return False
+        first, k = self.strokes[1:], len(self.strokes)  # strokes[0] is z = 0
+        _, _, ends = self.simulate(goal, np.repeat(first[:, None], cfg.detour, axis=1))
+        second = np.repeat(np.tile(self.strokes, (len(first), 1))[:, None], cfg.detour, axis=1)
+        costs, errors, _ = self.simulate(goal, second, start=tuple(np.repeat(x, k, axis=0) for x in ends))
+        best = int(np.argmin(costs))
+        if errors[best] >= now - cfg.detour_gain:
+            self._failed = (obs, np.array(goal, copy=True))
+            return False
+        strokes = cfg.detour // cfg.replan_every
+        self._plan = [(first[best // k], costs[best])] * strokes + [(self.strokes[best % k], costs[best])] * strokes
+        return True
 
     def decide(self, goal: np.ndarray) -> tuple[np.ndarray, float]:
         """Pick z for the current state; returns (z, J of the chosen z).
 
         A human who let go of the stick while nothing moves keeps it released: if the last choice was z = 0
         and the state has not changed since (within ``rest_tolerance``), the look-ahead would see the same
-        state again, so it is skipped.
+        state again, so it is skipped. While a two-stroke plan is under way, its next input is returned (with the
+        J the plan ends at).
         """
+        if self._plan:
+            z, cost = self._plan.pop(0)
+            return z, float(cost)
         obs = self.env.observation()
-        rest = getattr(self, "_rest", None)
+        rest = self._rest
         if (rest is not None and np.array_equal(goal, rest[1])
                 and np.max(np.abs(obs - rest[0])) <= self.config.rest_tolerance):
             return self.candidates[0], rest[2]
@@ -161,6 +227,10 @@ class SimulatedHuman:
         best = int(np.argmin(costs))
         if costs[0] - costs[best] <= self.config.tolerance:  # candidates[0] is z = 0
             best = 0
+        if best == 0 and self.config.detour > 0 and self._detour(goal):
+            self._rest = None
+            z, cost = self._plan.pop(0)
+            return z, float(cost)
         self._rest = (obs, np.array(goal, copy=True), float(costs[0])) if best == 0 else None
         return self.candidates[best], float(costs[best])
 
