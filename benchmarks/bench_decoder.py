@@ -6,9 +6,11 @@
   for the 21 z of a simulated-human grid, with the default latent settings (64x64 nets); the bare torch
   forward of the same network on the same input shows what the safety layer costs.
 * human: ``SimulatedHuman.decide`` with ``HumanConfig(grid=21, horizon=2)``, ``HumanConfig(grid=11,
-  horizon=1)`` and the default ``HumanConfig()`` (grid 11, horizon 4), from states along an episode. The
+  horizon=1)`` and the default ``HumanConfig()`` (grid 11, horizon 8), from states along an episode. The
   human is reset before each decision, so every decision runs the full look-ahead (a human who keeps the
   stick released while nothing moves skips it; that shortcut costs next to nothing).
+* human two-stroke search: ``SimulatedHuman.plan_detour`` with strokes of 10 steps (the default preset's
+  ``human.detour``): 10 first strokes, then 110 second strokes from their ends, run when no held input helps.
 * env.step: one Opening control step (100 ms of simulated time), the unit the other figures are divided by.
 
 Every contender is timed in alternating blocks (order rotating each round), so slow spells of a shared
@@ -30,6 +32,8 @@ from ula.data import Dataset
 from ula.human import HumanConfig, SimulatedHuman, latent_grid
 
 HUMANS = ((21, 2), (11, 1), (HumanConfig().grid, HumanConfig().horizon))  # (grid, horizon); last: the default
+DETOUR = 10  # steps per stroke of the two-stroke search (the default preset's human.detour)
+DETOUR_NAME = f"human two-stroke search, {DETOUR}+{DETOUR} steps (+1 env.step)"
 
 
 def small_decoder(env) -> latent.Decoder:
@@ -81,6 +85,19 @@ def main() -> None:
                                                                                                horizon=horizon)))
     goal = np.array([0.14])
 
+    d_env = envs.make("opening")
+    d_env.reset(seed=2, options={"opening": 0.1})
+    detour_cfg = HumanConfig(detour=DETOUR)
+    detour_human = SimulatedHuman(d_env.unwrapped, decoder, detour_cfg)
+
+    def detour_search() -> None:
+        detour_human.reset()
+        detour_human.plan_detour(goal)
+        _, _, _, truncated, _ = d_env.step(np.zeros(7) if not detour_human._plan else
+                                           decoder(detour_human._plan[0][0][None], d_env.unwrapped.observation())[0])
+        if truncated:
+            d_env.reset(seed=3, options={"opening": 0.1})
+
     def decide(key) -> Callable[[], None]:
         h_env, human = humans[key]
         count = {"n": 0}
@@ -115,6 +132,7 @@ def main() -> None:
     }
     for grid, horizon in HUMANS:
         contenders[f"human decide, grid {grid} horizon {horizon} (+1 env.step)"] = decide((grid, horizon))
+    contenders[DETOUR_NAME] = detour_search
     per_round = {name: (10 if name.startswith("human") else 200 if name.startswith(("decoder", "bare")) else 30)
                  for name in contenders}
     for name, fn in contenders.items():
@@ -141,9 +159,14 @@ def main() -> None:
         per_candidate = (np.median(times[name]) - step) / (grid * horizon)
         print(f"  grid {grid} horizon {horizon}: {grid * horizon} candidate control steps, "
               f"{per_candidate * 1e6:.0f} us each ({per_candidate / step:.2f} env.step)")
-    print("human decide figures are per decision, with the env.step that carries it out subtracted.")
+    n_plans = len(detour_human.strokes) - 1
+    per_candidate = (np.median(times[DETOUR_NAME]) - step) / (n_plans * (1 + len(detour_human.strokes)) * DETOUR)
+    print(f"  two-stroke search: {n_plans} first strokes + {n_plans * len(detour_human.strokes)} second strokes "
+          f"of {DETOUR} steps, {per_candidate * 1e6:.0f} us per candidate control step")
+    print("human figures are per decision (or search), with the env.step that carries it out subtracted.")
     for _, human in humans.values():
         human.close()
+    detour_human.close()
 
 
 if __name__ == "__main__":

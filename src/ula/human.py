@@ -186,7 +186,7 @@ class SimulatedHuman:
         self._plan: list[tuple[np.ndarray, float]] = []
         self._failed: tuple[np.ndarray, np.ndarray] | None = None
 
-    def _detour(self, goal: np.ndarray) -> bool:
+    def plan_detour(self, goal: np.ndarray) -> bool:
         """Search the two-stroke plans; queue the best one if it brings the object closer to the goal by more than
         ``detour_gain`` (returns whether it did)."""
         cfg = self.config
@@ -227,7 +227,7 @@ class SimulatedHuman:
         best = int(np.argmin(costs))
         if costs[0] - costs[best] <= self.config.tolerance:  # candidates[0] is z = 0
             best = 0
-        if best == 0 and self.config.detour > 0 and self._detour(goal):
+        if best == 0 and self.config.detour > 0 and self.plan_detour(goal):
             self._rest = None
             z, cost = self._plan.pop(0)
             return z, float(cost)
