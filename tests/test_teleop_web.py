@@ -183,8 +183,9 @@ def test_browser_shows_the_scene_and_follows_the_arm(web_session):
         after = chrome.screenshot()
     finally:
         device.stop.set()
-        chrome.close()
         worker.join(10)
+        view.close()  # the viewer stops before its browser goes (see docs/teleop.md, "Web viewer")
+        chrome.close()
     h, w, _ = before.shape
     scene = (slice(int(0.15 * h), int(0.85 * h)), slice(int(0.25 * w), int(0.9 * w)))  # the overlay is top-left
     assert len(np.unique(before[scene].reshape(-1, 3) // 16, axis=0)) > 20  # a shaded scene, not a flat fill
