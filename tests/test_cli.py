@@ -113,6 +113,8 @@ def test_eval_subcommand(quick_run, tmp_path, cli):
     assert "final error" in proc.stdout
     result = json.loads((tmp_path / "eval_ours_2000000.json").read_text())
     assert result["n"] == 6
+    assert result["eval"]["placement_seed"] == 2000000 and result["eval"]["n_placements"] == 1
+    assert result["eval"]["human"]["grid"] == 5 and result["preset"] == "quick"  # what was evaluated, and how
 
 
 def test_selection_keeps_the_candidate_the_human_drives_best(quick_run, tmp_path):
@@ -262,7 +264,9 @@ def test_presets_resolve_env_and_seed():
     cfg = run_config.load_preset("quick", "opening", 7)
     assert cfg.pretrain.env == "opening"
     assert cfg.pretrain.seed == cfg.rollout.seed == cfg.latent.seed == 7
-    assert run_config.load_preset("default", "opening", 0).pretrain.total_steps == 100_000
+    default = run_config.load_preset("default", "opening", 0)
+    assert default.pretrain.total_steps == 90_000 and default.eval.human.detour == 10
+    assert run_config.load_preset("reproduce", "opening", 0).eval.human.detour == 0  # as its grid was run
 
 
 def test_preset_file_overrides_and_coerces(tmp_path):

@@ -68,7 +68,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     import dataclasses
 
     from ula import envs, pipeline
-    from ula.config import load_preset
+    from ula.config import load_preset, to_dict
     from ula.files import write_json_atomic
 
     if args.command in ("teleop", "study"):
@@ -106,7 +106,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg)
         out.mkdir(parents=True, exist_ok=True)
         path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
-        write_json_atomic(path, result)
+        write_json_atomic(path, {"decoder": str(args.decoder), "preset": args.preset, "eval": to_dict(ecfg),
+                                 **result})
         print(f"final error {result['mean_final_error'] * 100:.2f} +- {result['std_final_error'] * 100:.2f} cm, "
               f"closest {result['mean_closest_error'] * 100:.2f} cm over {result['n']} episodes -> {path}")
     return 0

@@ -166,7 +166,13 @@ def _method_stages(config: RunConfig, out: Path, method: str, timings: dict[str,
 
 
 def _ablation(config: RunConfig, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
-    """The random-policy ablation's stages, logged to ``DIR/ablation.log`` (run in a worker process)."""
+    """The random-policy ablation's stages, logged to ``DIR/ablation.log`` (run in a worker process).
+
+    Its simulated human looks ahead on one thread, leaving the other core to pre-training (the choices do not
+    depend on the number of threads).
+    """
+    human = dataclasses.replace(config.eval.human, threads=1)
+    config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, human=human))
     timings: dict[str, float] = {}
     with open(out / "ablation.log", "w") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
         result = _method_stages(config, out, "random", timings)
