@@ -40,13 +40,13 @@ class RunConfig:
 
 
 def _default() -> RunConfig:
-    """``ula run``'s default: 90k SAC steps with fused Adam, one autoencoder, 10 evaluation placements, and a
+    """``ula run``'s default: 80k SAC steps with fused Adam, one autoencoder, 10 evaluation placements, and a
     simulated human that tries two-stroke detours (1 s + 1 s) when no held input helps.
 
     About 14.5 minutes on an idle 2-core machine; how each setting was chosen: docs/method.md.
     """
     return RunConfig(
-        pretrain=PretrainConfig(total_steps=90_000, checkpoint_every=5_000,
+        pretrain=PretrainConfig(total_steps=80_000, checkpoint_every=5_000,
                                 sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3, fused_adam=True)),
         rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
