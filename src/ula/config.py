@@ -43,7 +43,7 @@ def _default() -> RunConfig:
     """``ula run``'s default: 80k SAC steps with fused Adam, one autoencoder, 10 evaluation placements, and a
     simulated human that tries two-stroke detours (1 s + 1 s) when no held input helps.
 
-    About 14.5 minutes on an idle 2-core machine; how each setting was chosen: docs/method.md.
+    About 13 minutes on an idle 2-core machine (758 s for seed 0); how each setting was chosen: docs/method.md.
     """
     return RunConfig(
         pretrain=PretrainConfig(total_steps=80_000, checkpoint_every=5_000,
