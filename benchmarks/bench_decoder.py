@@ -92,9 +92,8 @@ def main() -> None:
 
     def detour_search() -> None:
         detour_human.reset()
-        detour_human.plan_detour(goal)
-        _, _, _, truncated, _ = d_env.step(np.zeros(7) if not detour_human._plan else
-                                           decoder(detour_human._plan[0][0][None], d_env.unwrapped.observation())[0])
+        z = detour_human.decide(goal)[0] if detour_human.plan_detour(goal) else np.zeros(1)  # the plan's first input
+        _, _, _, truncated, _ = d_env.step(decoder(z[None], d_env.unwrapped.observation())[0])
         if truncated:
             d_env.reset(seed=3, options={"opening": 0.1})
 

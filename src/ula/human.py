@@ -207,6 +207,10 @@ class SimulatedHuman:
         self._plan = [(first[best // k], costs[best])] * strokes + [(self.strokes[best % k], costs[best])] * strokes
         return True
 
+    def _next_planned(self) -> tuple[np.ndarray, float]:
+        z, cost = self._plan.pop(0)
+        return z, float(cost)
+
     def decide(self, goal: np.ndarray) -> tuple[np.ndarray, float]:
         """Pick z for the current state; returns (z, J of the chosen z).
 
@@ -216,8 +220,7 @@ class SimulatedHuman:
         J the plan ends at).
         """
         if self._plan:
-            z, cost = self._plan.pop(0)
-            return z, float(cost)
+            return self._next_planned()
         obs = self.env.observation()
         rest = self._rest
         if (rest is not None and np.array_equal(goal, rest[1])
@@ -229,8 +232,7 @@ class SimulatedHuman:
             best = 0
         if best == 0 and self.config.detour > 0 and self.plan_detour(goal):
             self._rest = None
-            z, cost = self._plan.pop(0)
-            return z, float(cost)
+            return self._next_planned()
         self._rest = (obs, np.array(goal, copy=True), float(costs[0])) if best == 0 else None
         return self.candidates[best], float(costs[best])
 
