@@ -118,11 +118,25 @@ def test_coverage_counts_bins_and_motion():
     assert cov["empty_bins"] == 1
     assert cov["increasing_steps"] == 2  # +0.01, +0.02
     assert cov["decreasing_steps"] == 2  # -0.005, -0.002 (-0.0009 is below motion_eps)
+    # Per bin of the state the step starts from: +0.01 at 0.01 and +0.02 at -0.01 (first bin); -0.005 at 0.02
+    # (first bin), -0.002 at 0.24 (last bin).
+    assert cov["increasing_by_bin"] == [2, 0, 0, 0, 0]
+    assert cov["decreasing_by_bin"] == [1, 0, 0, 0, 1]
     assert cov["pairs"] == 7
     assert cov["variable"] == "opening"
     assert cov["bin_edges"] == [float(e) for e in edges]
     text = data.format_coverage(cov)
     assert "coverage of opening over 7 pairs" in text and "increasing steps: 2, decreasing steps: 2" in text
+
+
+def test_moves_through_every_bin_needs_motion_both_ways_in_each_bin():
+    edges = np.array([0.0, 0.1, 0.2])
+    both_ways = hand_made([0.05, 0.05, 0.15, 0.15, 0.15], [0.01, -0.01, 0.01, -0.01, 0.0])
+    cov = data.coverage(both_ways, edges)
+    assert data.moves_through_every_bin(cov, min_share=0.2)  # 1 of 5 pairs each way per bin
+    assert not data.moves_through_every_bin(cov, min_share=0.3)
+    one_way = hand_made([0.05, 0.05, 0.15, 0.15], [0.01, -0.01, 0.01, 0.01])  # never closes in the second bin
+    assert not data.moves_through_every_bin(data.coverage(one_way, edges), min_share=0.01)
 
 
 def test_coverage_of_an_empty_histogram_formats():

@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 from stable_baselines3 import SAC
 
+from ula import envs
 from ula.errors import ArtifactError, ConfigError
-from ula.pretrain import IntrinsicRewardWrapper, PretrainConfig, Pretrainer, SACConfig, make_training_env
+from ula.pretrain import (IntrinsicRewardWrapper, PretrainConfig, Pretrainer, SACConfig, make_training_env,
+                          make_training_vec_env)
 from ula.reward import RewardConfig, entropy_term
 
 # Same settings as the session's tiny run (conftest.TINY_*), so a copy of it can be resumed.
@@ -83,8 +85,8 @@ def test_resume_continues_instead_of_starting_over(pretrain_dir, tmp_path):
     assert model.replay_buffer.size() == 300
     np.testing.assert_array_equal(model.replay_buffer.observations, saved.replay_buffer.observations)
     np.testing.assert_array_equal(model.replay_buffer.actions, saved.replay_buffer.actions)
-    assert run.env.reward_fn.count == 300
-    np.testing.assert_array_equal(run.env.reward_fn.buffer, np.load(out / "checkpoint" / "state.npz")["buffer"])
+    assert run.reward_fn.count == 300
+    np.testing.assert_array_equal(run.reward_fn.buffer, np.load(out / "checkpoint" / "state.npz")["buffer"])
 
     Pretrainer(tiny(400), out).run()
     progress = json.loads((out / "checkpoint" / "progress.json").read_text())
@@ -219,7 +221,51 @@ def test_n_steps_gives_sac_an_n_step_replay_buffer(tmp_path):
     assert model.replay_buffer.n_steps == 3 and model.replay_buffer.gamma == pytest.approx(0.9)
 
 
-@pytest.mark.parametrize("kwargs", [{"total_steps": 0}, {"total_steps": -5}, {"checkpoint_every": 0}])
+def test_vectorised_envs_share_one_reward_buffer():
+    config = PretrainConfig(n_envs=4, reward=RewardConfig(buffer_size=50), progress=False)
+    vec = make_training_vec_env(config)
+    fns = vec.get_attr("reward_fn")
+    assert len(fns) == 4 and all(f is fns[0] for f in fns)
+    vec.seed(0)
+    vec.reset()
+    vec.step(np.zeros((4, 7)))
+    assert fns[0].count == 4  # one object state per env and step, all in the same buffer
+
+
+def test_vectorised_run_checkpoints_at_its_steps_and_refuses_another_env_count(tmp_path):
+    config = tiny(160, checkpoint_every=80, n_envs=4)
+    Pretrainer(config, tmp_path).run()
+    snaps = sorted(p.name for p in (tmp_path / "snapshots").glob("policy_*.pt"))
+    assert snaps == ["policy_00000080.pt", "policy_00000160.pt"]
+    model = Pretrainer(config, tmp_path)._resume()
+    assert model.num_timesteps == 160 and model.n_envs == 4
+    assert int(np.load(tmp_path / "checkpoint" / "state.npz")["count"]) == 160
+    with pytest.raises(ArtifactError, match="n_envs = 4, not 1"):
+        Pretrainer(dataclasses.replace(config, n_envs=1), tmp_path).run()
+
+
+@pytest.mark.slow
+def test_pretraining_moves_the_drawer_more_than_the_random_policy(tmp_path):
+    """The behaviour pre-training is for, on a small budget: the default's settings for 24k steps."""
+    from ula import data
+    from ula.config import load_preset
+    from ula.pipeline import coverage_edges
+
+    config = dataclasses.replace(load_preset("default", "opening", 0).pretrain, total_steps=24_000, progress=False)
+    policy = data.sac_policy(Pretrainer(config, tmp_path).run(), deterministic=True)
+    env = envs.make("opening")
+    edges = coverage_edges("opening")
+    ours = data.coverage(data.collect("opening", [policy], 2_000, seed=500_000, source={}), edges)
+    rand = data.coverage(data.collect("opening", [data.random_policy(env, np.random.default_rng(0))], 2_000,
+                                      seed=500_000, source={}), edges)
+    moving = {k: (c["increasing_steps"] + c["decreasing_steps"]) / c["pairs"] for k, c in (("ours", ours),
+                                                                                             ("random", rand))}
+    assert moving["ours"] > 5 * moving["random"], moving
+    assert data.moves_through_every_bin(ours) and not data.moves_through_every_bin(rand)
+
+
+@pytest.mark.parametrize("kwargs", [{"total_steps": 0}, {"total_steps": -5}, {"checkpoint_every": 0},
+                                    {"n_envs": 0}, {"n_envs": 3, "checkpoint_every": 100}])
 def test_pretrain_config_validation(kwargs):
     with pytest.raises(ConfigError):
         PretrainConfig(**kwargs)

@@ -40,13 +40,14 @@ class RunConfig:
 
 
 def _default() -> RunConfig:
-    """``ula run``'s default: 80k SAC steps with fused Adam, one autoencoder, 10 evaluation placements, and a
-    simulated human that tries two-stroke detours (1 s + 1 s) when no held input helps.
+    """``ula run``'s default: SAC on 8 envs side by side with one update per 8 env steps (80k env steps,
+    fused Adam), one autoencoder, 10 evaluation placements, and a simulated human that tries two-stroke detours
+    (1 s + 1 s) when no held input helps.
 
-    About 13 minutes on an idle 2-core machine (758 s for seed 0); how each setting was chosen: docs/method.md.
+    How each setting was chosen and what it costs: docs/method.md.
     """
     return RunConfig(
-        pretrain=PretrainConfig(total_steps=80_000, checkpoint_every=5_000,
+        pretrain=PretrainConfig(total_steps=80_000, checkpoint_every=8_000, n_envs=8,
                                 sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3, fused_adam=True)),
         rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),

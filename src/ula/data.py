@@ -206,18 +206,33 @@ def coverage(dataset: Dataset, edges: np.ndarray, motion_eps: float = 1e-3) -> d
         motion_eps: change per step that counts as motion (units of the state).
     """
     col = dataset.layout.error_slice[0]
-    values = dataset.observations[:, col]
-    counts, _ = np.histogram(np.clip(values, edges[0], edges[-1]), bins=edges)
-    delta = dataset.next_observations[:, col] - values
+    values = np.clip(dataset.observations[:, col], edges[0], edges[-1])
+    counts, _ = np.histogram(values, bins=edges)
+    delta = dataset.next_observations[:, col] - dataset.observations[:, col]
+    up, _ = np.histogram(values[delta > motion_eps], bins=edges)
+    down, _ = np.histogram(values[delta < -motion_eps], bins=edges)
     return {
         "variable": dataset.layout.names[col],
         "bin_edges": [float(e) for e in edges],
         "counts": [int(c) for c in counts],
         "empty_bins": int(np.sum(counts == 0)),
-        "increasing_steps": int(np.sum(delta > motion_eps)),
-        "decreasing_steps": int(np.sum(delta < -motion_eps)),
+        "increasing_steps": int(up.sum()),
+        "decreasing_steps": int(down.sum()),
+        "increasing_by_bin": [int(c) for c in up],
+        "decreasing_by_bin": [int(c) for c in down],
         "pairs": len(dataset),
     }
+
+
+def moves_through_every_bin(cov: dict[str, Any], min_share: float = 0.005) -> bool:
+    """Whether a dataset moves the object both ways in every bin of :func:`coverage`: at least ``min_share``
+    of its pairs increase the variable and as many decrease it, in each bin.
+
+    This is the behaviour pre-training is for (for Opening: the drawer opened and closed at every opening);
+    a uniformly random policy's rollouts hold ~1 % moving steps in all.
+    """
+    need = min_share * cov["pairs"]
+    return all(c >= need for c in cov["increasing_by_bin"] + cov["decreasing_by_bin"])
 
 
 def format_coverage(cov: dict[str, Any]) -> str:
@@ -228,4 +243,7 @@ def format_coverage(cov: dict[str, Any]) -> str:
     for lo, hi, c in zip(edges[:-1], edges[1:], cov["counts"]):
         lines.append(f"  [{lo:6.3f}, {hi:6.3f})  {c:6d}  {'#' * int(40 * c / peak)}")
     lines.append(f"  increasing steps: {cov['increasing_steps']}, decreasing steps: {cov['decreasing_steps']}")
+    if "increasing_by_bin" in cov:
+        lines.append(f"  per bin, increasing / decreasing: "
+                     + "  ".join(f"{u}/{d}" for u, d in zip(cov["increasing_by_bin"], cov["decreasing_by_bin"])))
     return "\n".join(lines)

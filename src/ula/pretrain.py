@@ -44,9 +44,9 @@ class SACConfig:
     learning_starts: int = 1_000
     """Random-action steps before the first update."""
     train_freq: int = 1
-    """Environment steps between updates."""
+    """Steps of the vectorised env (``n_envs`` environment steps each) between updates."""
     gradient_steps: int = 1
-    """Gradient steps per update."""
+    """Gradient steps per update. Updates per environment step: ``gradient_steps / (train_freq * n_envs)``."""
     gamma: float = 0.95
     """Discount; short horizons suit a reward that changes as the buffer fills."""
     n_steps: int = 1
@@ -79,6 +79,10 @@ class PretrainConfig:
     """Environment steps (10 Hz decisions)."""
     seed: int = 0
     """Seed of SAC, the environment and placements."""
+    n_envs: int = 1
+    """Environments stepped side by side (one process). Each SAC update then comes after ``n_envs``
+    environment steps: fewer updates per step of experience, which is what makes pre-training cheaper,
+    since an update costs ~10x an environment step here. They share one intrinsic-reward buffer."""
     checkpoint_every: int = 5_000
     """Steps between resumable checkpoints (also kept as rollout snapshots)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -99,16 +103,21 @@ class PretrainConfig:
             raise ConfigError(f"pretrain.total_steps must be >= 1, got {self.total_steps}")
         if self.checkpoint_every < 1:
             raise ConfigError(f"pretrain.checkpoint_every must be >= 1, got {self.checkpoint_every}")
+        if self.n_envs < 1:
+            raise ConfigError(f"pretrain.n_envs must be >= 1, got {self.n_envs}")
+        if self.checkpoint_every % self.n_envs:
+            raise ConfigError(f"pretrain.checkpoint_every ({self.checkpoint_every}) must be a multiple of "
+                              f"pretrain.n_envs ({self.n_envs})")
 
 
 class IntrinsicRewardWrapper(gym.Wrapper):
     """Replaces the (zero) task reward by the intrinsic reward; logs the terms in ``info``."""
 
-    def __init__(self, env: gym.Env, config: RewardConfig) -> None:
+    def __init__(self, env: gym.Env, config: RewardConfig, reward_fn: IntrinsicReward | None = None) -> None:
         super().__init__(env)
         layout = env.unwrapped.layout
         self._slice = slice(*layout.entropy_slice)
-        self.reward_fn = IntrinsicReward(config, layout.entropy_slice[1] - layout.entropy_slice[0])
+        self.reward_fn = reward_fn or IntrinsicReward(config, layout.entropy_slice[1] - layout.entropy_slice[0])
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -124,9 +133,24 @@ class IntrinsicRewardWrapper(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-def make_training_env(config: PretrainConfig) -> IntrinsicRewardWrapper:
-    """The task env, in its time limit, with the intrinsic reward."""
-    return IntrinsicRewardWrapper(envs.make(config.env), config.reward)
+def make_training_env(config: PretrainConfig, reward_fn: IntrinsicReward | None = None) -> IntrinsicRewardWrapper:
+    """The task env, in its time limit, with the intrinsic reward (``reward_fn``: a shared one)."""
+    return IntrinsicRewardWrapper(envs.make(config.env), config.reward, reward_fn)
+
+
+def make_training_vec_env(config: PretrainConfig):
+    """``config.n_envs`` training envs in one SB3 ``DummyVecEnv``, sharing one intrinsic reward (kNN buffer).
+
+    The envs are stepped in order, so each object state is scored against every state visited before it,
+    the other envs' included, as one env's would be.
+    """
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    first = make_training_env(config)
+    rest = [make_training_env(config, first.reward_fn) for _ in range(config.n_envs - 1)]
+    # Monitor, as SB3 adds it to a single env it is given (episode returns and lengths in TensorBoard).
+    return DummyVecEnv([lambda e=e: Monitor(e) for e in [first, *rest]])
 
 
 class _Progress:
@@ -154,14 +178,18 @@ class _Progress:
 
     def on_step(self, cb) -> bool:
         run = self.run
+        n_envs = run.config.n_envs
         if self.bar is None and run.config.progress:
-            self.bar = tqdm(total=run.config.total_steps, initial=cb.model.num_timesteps - 1, desc="pretrain",
+            self.bar = tqdm(total=run.config.total_steps, initial=cb.model.num_timesteps - n_envs, desc="pretrain",
                             unit="step", dynamic_ncols=True, mininterval=1.0)
-        info = cb.locals["infos"][0]
+        infos, dones = cb.locals["infos"], cb.locals["dones"]
         for key in self.terms:
-            self.terms[key] = 0.99 * self.terms[key] + 0.01 * info[key]
-            cb.logger.record(f"intrinsic/{key}", info[key])
-        if cb.locals["dones"][0]:
+            value = float(np.mean([info[key] for info in infos]))
+            self.terms[key] = 0.99 * self.terms[key] + 0.01 * value
+            cb.logger.record(f"intrinsic/{key}", value)
+        for info, done in zip(infos, dones):
+            if not done:
+                continue
             final = float(info["terminal_observation"][run.layout.error_slice[0]])
             self.episode_objects.append(final)
             self.episode_moved.append(info["object_moved"])
@@ -172,12 +200,13 @@ class _Progress:
                 self.bar.write(f"step {cb.model.num_timesteps}: object moved (max |s_O - s_O(0)|) in the last 20 "
                                f"episodes: mean {recent.mean():.3f}, max {recent.max():.3f}")
         if self.bar is not None:
-            self.bar.update(1)
-            if cb.model.num_timesteps % 50 == 0:
+            self.bar.update(n_envs)
+            if cb.n_calls % 50 == 0:
                 log_ent = getattr(cb.model, "log_ent_coef", None)
                 ent = log_ent.exp().item() if log_ent is not None else float(cb.model.ent_coef_tensor)
                 self.bar.set_postfix(entropy=f"{self.terms['entropy']:.2f}", dist=f"{self.terms['distance']:.3f}",
                                      alpha=f"{ent:.3f}")
+        # checkpoint_every is a multiple of n_envs (PretrainConfig checks), so the step count meets it exactly.
         if cb.model.num_timesteps % run.config.checkpoint_every == 0:
             run.save_checkpoint(cb.model)
         return True
@@ -197,8 +226,9 @@ class Pretrainer:
         self.ckpt = self.out / "checkpoint"
         self.ckpt_next, self.ckpt_old = self.out / "checkpoint.next", self.out / "checkpoint.old"
         self.snapshots = self.out / "snapshots"
-        self.env = make_training_env(config)
-        self.layout = self.env.unwrapped.layout
+        self.env = make_training_vec_env(config)
+        self.reward_fn: IntrinsicReward = self.env.get_attr("reward_fn", [0])[0]
+        self.layout = self.env.envs[0].unwrapped.layout
 
     def _new_model(self):
         from stable_baselines3 import SAC
@@ -242,7 +272,7 @@ class Pretrainer:
         steps = int(model.num_timesteps)
         model.save(nxt / "model.zip")
         model.save_replay_buffer(nxt / "replay.pkl")
-        reward_state = self.env.reward_fn.state_dict()
+        reward_state = self.reward_fn.state_dict()
         np.savez(nxt / "state.npz", buffer=reward_state["buffer"], count=reward_state["count"])
         with atomic_path(self.snapshots / f"policy_{steps:08d}.pt") as tmp:
             model.policy.save(tmp)
@@ -282,7 +312,7 @@ class Pretrainer:
                 model = SAC.load(self.ckpt / "model.zip", env=self.env, device="cpu")
             model.load_replay_buffer(self.ckpt / "replay.pkl")
             state = np.load(self.ckpt / "state.npz")
-            self.env.reward_fn.load_state_dict({"buffer": state["buffer"], "count": int(state["count"])})
+            self.reward_fn.load_state_dict({"buffer": state["buffer"], "count": int(state["count"])})
         except Exception as exc:  # SB3, pickle, numpy and json raise many types for a damaged checkpoint
             raise ArtifactError(
                 f"checkpoint in {self.ckpt} is corrupt ({type(exc).__name__}: {exc}); delete the folder to start over"
@@ -290,6 +320,10 @@ class Pretrainer:
         if saved["config"]["env"] != self.config.env:
             raise ArtifactError(f"checkpoint in {self.ckpt} is for env '{saved['config']['env']}', not "
                                 f"'{self.config.env}'; use another --out")
+        saved_envs = saved["config"].get("n_envs", 1)
+        if saved_envs != self.config.n_envs:
+            raise ArtifactError(f"checkpoint in {self.ckpt} was made with n_envs = {saved_envs}, not "
+                                f"{self.config.n_envs}; its replay buffer cannot be resumed with another count")
         model.set_random_seed(self.config.seed + int(saved["steps"]))
         return model
 
@@ -305,6 +339,9 @@ class Pretrainer:
 
         from ula.data import Dataset
 
+        if self.config.n_envs != 1:
+            raise ConfigError("pretrain.seed_dataset needs pretrain.n_envs = 1 (the replay buffer is filled one "
+                              f"transition at a time), got n_envs = {self.config.n_envs}")
         demos = Dataset.load(path)
         if demos.env_id != envs.env_id(self.config.env) or demos.layout != self.layout:
             raise ArtifactError(f"seed dataset {path} is for '{demos.env_id}', not '{envs.env_id(self.config.env)}' "
@@ -317,7 +354,7 @@ class Pretrainer:
         sl = slice(*self.layout.entropy_slice)
         ends = np.append(demos.episode[1:] != demos.episode[:-1], True)
         for i, end in enumerate(ends.tolist()):
-            reward, _ = self.env.reward_fn(demos.next_observations[i, sl], float(dist[i]))
+            reward, _ = self.reward_fn(demos.next_observations[i, sl], float(dist[i]))
             action = model.policy.scale_action(np.clip(demos.actions[i], space.low, space.high))
             # A demonstration's last step ends its episode as a time limit does: the critic still bootstraps
             # from it, and an n-step return never runs on into the next demonstration.

@@ -177,8 +177,7 @@ class PandaTaskEnv(gym.Env):
 
     def step(self, action: np.ndarray):
         self.apply_command(action)
-        for _ in range(self.n_substeps):
-            mujoco.mj_step(self.model, self.data)
+        mujoco.mj_step(self.model, self.data, self.n_substeps)  # one call: no Python round trip per substep
         obs = self.observation()
         return obs, 0.0, False, False, self.info()
 
