@@ -5,8 +5,8 @@
 Each round times a block of calls of every contender in turn (the order rotates), so slow spells of a shared
 machine hit all of them alike; the figures are medians of per-call times and their ratios.
 
-* raw: ``n_substeps`` calls of ``mujoco.mj_step`` with the command written to ``data.ctrl`` -- the physics
-  of one control step and nothing else.
+* raw: ``mujoco.mj_step`` for ``n_substeps`` steps (one call, as ``env.step`` makes it) with the command
+  written to ``data.ctrl`` -- the physics of one control step and nothing else.
 * env.step: ``OpeningEnv.step`` (guard, stepping, observation, info), unwrapped and inside ``gym.make``'s
   wrappers (time limit, order enforcing).
 * reward: ``IntrinsicReward`` (kNN over a full FIFO of object states; 10k is the default size) alone, and the
@@ -59,8 +59,7 @@ def raw_stepper(base, rng: np.random.Generator) -> Callable[[], None]:
     def step() -> None:
         i = state["i"]
         data.ctrl[arm] = actions[i % len(actions)]
-        for _ in range(n):
-            mujoco.mj_step(model, data)
+        mujoco.mj_step(model, data, n)
         state["i"] = i + 1
         if state["i"] % 100 == 0:
             mujoco.mj_copyData(data, model, start)

@@ -3,8 +3,9 @@
     python benchmarks/bench_sac.py [--learned-steps 300]
 
 For each SAC setting (the ``default`` preset's, the same with the other Adam implementation, the ``quick``
-preset's), with one torch thread (what ``Pretrainer.run`` sets by default, ``PretrainConfig.torch_threads``)
-and with torch's default thread count, SAC is built exactly as ``ula.pretrain.Pretrainer`` builds it, runs
+preset's), on one env (so that each step is one update; ``bench_pretrain.py`` times the default's 8 envs),
+with one torch thread (what ``Pretrainer.run`` sets by default, ``PretrainConfig.torch_threads``) and with
+torch's default thread count, SAC is built exactly as ``ula.pretrain.Pretrainer`` builds it, runs
 ``--learning-starts`` random steps, then ``--learned-steps`` steps with one gradient update each (or as many
 as fit in ``--budget`` seconds). A callback times every SAC step and, every 25 steps, a block of 10 steps of a
 second copy of the same pre-training env (intrinsic reward included, random actions) -- so "env alone" is
@@ -104,8 +105,10 @@ def main() -> None:
             cfg = load_preset(preset, "opening", 0).pretrain
             sac = dataclasses.replace(cfg.sac, learning_starts=args.learning_starts,
                                       fused_adam=cfg.sac.fused_adam != flip_adam)
+            # One env: every timed step is one env step and one update (the default's 8 envs make an update
+            # per 8 env steps; bench_pretrain.py times that setup).
             cfg = dataclasses.replace(cfg, progress=False, total_steps=args.learning_starts + args.learned_steps,
-                                      sac=sac)
+                                      sac=sac, n_envs=1, checkpoint_every=10**9)
             rows.append((preset, threads, cfg.sac,
                          measure(cfg, args.learning_starts, args.learned_steps, args.budget)))
     torch.set_num_threads(default_threads)

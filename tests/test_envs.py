@@ -114,6 +114,22 @@ def test_every_scene_file_steps_one_second_without_warnings(scene: Path):
     assert np.all(np.isfinite(data.qpos))
 
 
+def test_env_step_is_the_control_steps_physics_step_by_step(opening_env):
+    """env.step runs the 50 physics steps in one mj_step call: the same result as 50 calls."""
+    base = opening_env.unwrapped
+    action = np.full(7, 0.4)
+    opening_env.reset(seed=3)
+    for _ in range(3):
+        base.apply_command(action)
+        for _ in range(base.n_substeps):
+            mujoco.mj_step(base.model, base.data)
+    expected = base.data.qpos.copy()
+    opening_env.reset(seed=3)
+    for _ in range(3):
+        opening_env.step(action)
+    np.testing.assert_array_equal(base.data.qpos, expected)
+
+
 # ----- the command guard -----
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_action_commands_zero_velocity(opening_env, bad):
