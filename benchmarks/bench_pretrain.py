@@ -4,20 +4,18 @@
 
 Contenders, trained one after another in this run on the same env and machine:
 
-- ``previous default``: what ``ula run`` pre-trained with before vectorised envs (1 env, one update per step);
+- ``default``: the ``default`` preset's pre-training (1 env, one update per step);
 - ``SB3 defaults``: stable-baselines3's SAC with its own defaults (2x256 networks, lr 3e-4, gamma 0.99, ...);
-- ``sbx x8``: sbx (SB3's JAX sibling) with the previous default's settings, 8 jit-compiled updates per call
+- ``sbx x8``: sbx (SB3's JAX sibling) with the default's settings, 8 jit-compiled updates per call
   (``train_freq = gradient_steps = 8``), if ``sbx-rl`` is installed;
-- ``N envs, UTD 1/N``: the previous default's settings with N environments stepped side by side and one update
-  per N environment steps (``pretrain.n_envs``);
-- ``default``: the current ``default`` preset's pre-training, unless it is one of the rows above.
+- ``N envs, UTD 1/N``: the default's settings with N environments stepped side by side and one update per N
+  environment steps (``pretrain.n_envs``; 8 is the ``fast`` preset).
 
 Every ``--check-every`` environment steps the clock stops and the current policy (mean actions) is rolled out
 for ``--check-pairs`` steps on the dataset rollouts' episode distribution; the behaviour exists once that
 rollout moves the object both ways in every coverage bin (``ula.data.moves_through_every_bin``). A contender
 stops there, or at ``--budget`` seconds of training. Reported: env steps/s while training, seconds and env steps
-to the behaviour, and the ratios of those seconds to the previous default's and to SB3 defaults', all from
-this run.
+to the behaviour, and the ratios of those seconds to the default's and to SB3 defaults', all from this run.
 """
 
 from __future__ import annotations
@@ -38,7 +36,6 @@ from ula.config import load_preset
 from ula.pipeline import coverage_edges
 from ula.pretrain import PretrainConfig, Pretrainer, SACConfig
 
-PREVIOUS_DEFAULT = SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3, fused_adam=True)
 SB3_DEFAULTS = SACConfig(hidden=(256, 256), learning_rate=3e-4, batch_size=256, buffer_size=1_000_000,
                          learning_starts=100, gamma=0.99, n_steps=1, target_entropy=None)
 
@@ -103,10 +100,9 @@ def sbx_model(config: PretrainConfig, tmp: Path, k: int = 8):
 
 
 def contenders(env: str) -> dict[str, tuple[Callable, PretrainConfig]]:
-    base = dataclasses.replace(load_preset("default", env, 0).pretrain, progress=False, n_envs=1,
-                               sac=PREVIOUS_DEFAULT, checkpoint_every=10**9)
+    base = dataclasses.replace(load_preset("default", env, 0).pretrain, progress=False, checkpoint_every=10**9)
     rows = {
-        "previous default": (sb3_model, base),
+        "default": (sb3_model, base),
         "SB3 defaults": (sb3_model, dataclasses.replace(base, sac=SB3_DEFAULTS)),
     }
     try:
@@ -117,12 +113,6 @@ def contenders(env: str) -> dict[str, tuple[Callable, PretrainConfig]]:
         print("sbx-rl is not installed: its row is left out (pip install sbx-rl)")
     for n in (4, 8, 16):
         rows[f"{n} envs, UTD 1/{n}"] = (sb3_model, dataclasses.replace(base, n_envs=n))
-    default = dataclasses.replace(load_preset("default", env, 0).pretrain, progress=False, checkpoint_every=10**9)
-    same = [name for name, (build, cfg) in rows.items() if build is sb3_model and cfg == default]
-    if same:  # the default is one of the rows above: say so rather than train it twice
-        print(f"the default preset's pre-training is the row '{same[0]}'")
-    else:
-        rows["default"] = (sb3_model, default)
     return rows
 
 
@@ -167,7 +157,7 @@ def main() -> None:
     print(f"\n{args.env}, seeds {args.seeds}, budget {args.budget:.0f} s each, check every {args.check_every} steps "
           f"({args.check_pairs} steps, >= {args.min_share:.1%} each way per bin); {wall:.0f} s in all")
     print(f"{'contender':22s} {'env steps/s':>11s} {'s to behaviour':>16s} {'steps to behaviour':>20s} "
-          f"{'vs previous default':>20s} {'vs SB3 defaults':>16s}")
+          f"{'vs default':>20s} {'vs SB3 defaults':>16s}")
     for name in names:
         r = results[name]
         secs = mean_secs(name)
@@ -175,7 +165,7 @@ def main() -> None:
         fmt_s = "not reached" if secs is None else f"{secs:.0f}"
         fmt_n = "/".join("-" if n is None else f"{n // 1000}k" for n in steps)
 
-        def ratio(anchor: str) -> str:
+        def ratio(anchor: str, secs: float | None = secs) -> str:
             a = mean_secs(anchor)
             if secs is None or anchor not in results:
                 return "-"
@@ -184,7 +174,7 @@ def main() -> None:
             return f"{a / secs:.1f}x"
 
         print(f"{name:22s} {np.mean([x[0] for x in r]):11.0f} {fmt_s:>16s} {fmt_n:>20s} "
-              f"{ratio('previous default'):>20s} {ratio('SB3 defaults'):>16s}")
+              f"{ratio('default'):>20s} {ratio('SB3 defaults'):>16s}")
     print("s to behaviour: mean over seeds of training seconds (checks excluded) until the check passes; ratios:")
     print("the anchor's seconds over the contender's (> : the anchor did not get there within its budget).")
 

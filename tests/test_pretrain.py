@@ -13,8 +13,14 @@ from stable_baselines3 import SAC
 
 from ula import envs
 from ula.errors import ArtifactError, ConfigError
-from ula.pretrain import (IntrinsicRewardWrapper, PretrainConfig, Pretrainer, SACConfig, make_training_env,
-                          make_training_vec_env)
+from ula.pretrain import (
+    IntrinsicRewardWrapper,
+    PretrainConfig,
+    Pretrainer,
+    SACConfig,
+    make_training_env,
+    make_training_vec_env,
+)
 from ula.reward import RewardConfig, entropy_term
 
 # Same settings as the session's tiny run (conftest.TINY_*), so a copy of it can be resumed.
@@ -246,12 +252,12 @@ def test_vectorised_run_checkpoints_at_its_steps_and_refuses_another_env_count(t
 
 @pytest.mark.slow
 def test_pretraining_moves_the_drawer_more_than_the_random_policy(tmp_path):
-    """The behaviour pre-training is for, on a small budget: the default's settings for 24k steps."""
+    """The behaviour pre-training is for, on a small budget: the fast preset's settings for 24k env steps."""
     from ula import data
     from ula.config import load_preset
     from ula.pipeline import coverage_edges
 
-    config = dataclasses.replace(load_preset("default", "opening", 0).pretrain, total_steps=24_000, progress=False)
+    config = dataclasses.replace(load_preset("fast", "opening", 0).pretrain, total_steps=24_000, progress=False)
     policy = data.sac_policy(Pretrainer(config, tmp_path).run(), deterministic=True)
     env = envs.make("opening")
     edges = coverage_edges("opening")
@@ -265,7 +271,8 @@ def test_pretraining_moves_the_drawer_more_than_the_random_policy(tmp_path):
 
 
 @pytest.mark.parametrize("kwargs", [{"total_steps": 0}, {"total_steps": -5}, {"checkpoint_every": 0},
-                                    {"n_envs": 0}, {"n_envs": 3, "checkpoint_every": 100}])
+                                    {"n_envs": 0}, {"n_envs": 3, "checkpoint_every": 100},
+                                    {"n_envs": 2, "seed_dataset": "demos.h5"}])
 def test_pretrain_config_validation(kwargs):
     with pytest.raises(ConfigError):
         PretrainConfig(**kwargs)

@@ -244,6 +244,6 @@ def format_coverage(cov: dict[str, Any]) -> str:
         lines.append(f"  [{lo:6.3f}, {hi:6.3f})  {c:6d}  {'#' * int(40 * c / peak)}")
     lines.append(f"  increasing steps: {cov['increasing_steps']}, decreasing steps: {cov['decreasing_steps']}")
     if "increasing_by_bin" in cov:
-        lines.append(f"  per bin, increasing / decreasing: "
+        lines.append("  per bin, increasing / decreasing: "
                      + "  ".join(f"{u}/{d}" for u, d in zip(cov["increasing_by_bin"], cov["decreasing_by_bin"])))
     return "\n".join(lines)

@@ -80,9 +80,9 @@ class PretrainConfig:
     seed: int = 0
     """Seed of SAC, the environment and placements."""
     n_envs: int = 1
-    """Environments stepped side by side (one process). Each SAC update then comes after ``n_envs``
-    environment steps: fewer updates per step of experience, which is what makes pre-training cheaper,
-    since an update costs ~10x an environment step here. They share one intrinsic-reward buffer."""
+    """Environments stepped side by side (one process), sharing one intrinsic-reward buffer. Each SAC update
+    then comes after ``n_envs`` environment steps: fewer updates per step of experience, which makes
+    pre-training cheaper where an update costs far more than an environment step (docs/method.md)."""
     checkpoint_every: int = 5_000
     """Steps between resumable checkpoints (also kept as rollout snapshots)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -108,6 +108,9 @@ class PretrainConfig:
         if self.checkpoint_every % self.n_envs:
             raise ConfigError(f"pretrain.checkpoint_every ({self.checkpoint_every}) must be a multiple of "
                               f"pretrain.n_envs ({self.n_envs})")
+        if self.seed_dataset is not None and self.n_envs != 1:
+            raise ConfigError("pretrain.seed_dataset needs pretrain.n_envs = 1 (the replay buffer is filled one "
+                              f"transition at a time), got n_envs = {self.n_envs}")
 
 
 class IntrinsicRewardWrapper(gym.Wrapper):
@@ -339,9 +342,6 @@ class Pretrainer:
 
         from ula.data import Dataset
 
-        if self.config.n_envs != 1:
-            raise ConfigError("pretrain.seed_dataset needs pretrain.n_envs = 1 (the replay buffer is filled one "
-                              f"transition at a time), got n_envs = {self.config.n_envs}")
         demos = Dataset.load(path)
         if demos.env_id != envs.env_id(self.config.env) or demos.layout != self.layout:
             raise ArtifactError(f"seed dataset {path} is for '{demos.env_id}', not '{envs.env_id(self.config.env)}' "
