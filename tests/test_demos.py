@@ -135,7 +135,7 @@ def test_seed_dataset_fills_replay_and_reward_buffers(tmp_path):
     model = run._new_model()
     assert run.seed_replay(model, path) == 200
     buf = model.replay_buffer
-    assert buf.pos == 200 and run.env.reward_fn.count == 200
+    assert buf.pos == 200 and run.reward_fn.count == 200
     assert np.all(np.abs(buf.actions[:200]) <= 1.0) and np.all(np.isfinite(buf.rewards[:200]))
     assert np.all(buf.rewards[:200] < 0)  # log(c + d) < 0 at centimetre distances, minus a distance
     # Each demonstration ends as a time limit does: not a terminal state, but no n-step return crosses it.
