@@ -1,7 +1,7 @@
 """The simulated human of the paper's evaluation, and its metrics.
 
 At each control step the simulated human picks ``z = argmin_{z in Z} J(z)`` over a grid Z of [-1, 1]^d that
-contains z = 0 (the released stick), with the simulator as the transition model T (DESIGN section 1):
+contains z = 0 (the released stick), with the simulator as the transition model T:
 
     J(z) = ||s*_O - s_O(T^H(s, phi(z, s)))||^2 + robot_weight * d(ee, nearest object)^2 (after the same H steps)
 

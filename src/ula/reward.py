@@ -1,10 +1,10 @@
 """Intrinsic reward: object-state entropy (kNN particle estimate) minus the end-effector's distance to objects.
 
-``r(s) = log(c + ||s_O - s_O^k||) - min_o d(ee, o)`` (DESIGN section 1). The first term is the particle
+``r(s) = log(c + ||s_O - s_O^k||) - min_o d(ee, o)``, the paper's reward. The first term is the particle
 estimate of entropy of APT (Liu & Abbeel 2021): s_O^k is the k-th nearest neighbour of the current object
 state among recently visited object states. Pure numpy; no environment imports.
 
-The choices the paper leaves open (DESIGN section 2) are fields of :class:`RewardConfig`:
+The choices the paper leaves open (docs/method.md) are fields of :class:`RewardConfig`:
 
 * ``mode="kth"`` (default, the paper's text and PEBBLE): distance to the k-th nearest neighbour.
   ``mode="mean"`` (APT's code): mean distance to the k nearest neighbours.

@@ -1,4 +1,4 @@
-"""Opening: pull a drawer open or push it closed (DESIGN section 1; scene in docs/environments.md)."""
+"""Opening: pull a drawer open or push it closed (scene: docs/environments.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Pouring: tilt a held cup so that it pours into a bowl (DESIGN section 1; scene in docs/environments.md)."""
+"""Pouring: tilt a held cup so that it pours into a bowl (scene: docs/environments.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Pushing: push a ball to places on the table (DESIGN section 1; scene in docs/environments.md)."""
+"""Pushing: push a ball to places on the table (scene: docs/environments.md)."""
 
 from __future__ import annotations
 

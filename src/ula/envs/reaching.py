@@ -1,4 +1,4 @@
-"""Reaching: bring the end-effector to one of three cups (DESIGN section 1; scene in docs/environments.md)."""
+"""Reaching: bring the end-effector to one of three cups (scene: docs/environments.md)."""
 
 from __future__ import annotations
 

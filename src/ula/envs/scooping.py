@@ -1,4 +1,4 @@
-"""Scooping: scoop a hinged lid open or push it closed (DESIGN section 1; scene in docs/environments.md)."""
+"""Scooping: scoop a hinged lid open or push it closed (scene: docs/environments.md)."""
 
 from __future__ import annotations
 
