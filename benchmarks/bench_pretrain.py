@@ -34,7 +34,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from ula import data
 from ula.config import load_preset
 from ula.pipeline import coverage_edges
-from ula.pretrain import PretrainConfig, Pretrainer, SACConfig
+from ula.pretrain import PretrainConfig, Pretrainer, SACConfig, make_training_vec_env
 
 SB3_DEFAULTS = SACConfig(hidden=(256, 256), learning_rate=3e-4, batch_size=256, buffer_size=1_000_000,
                          learning_starts=100, gamma=0.99, n_steps=1, target_entropy=None)
@@ -47,7 +47,8 @@ class BehaviourClock(BaseCallback):
                  min_share: float) -> None:
         super().__init__()
         self.env_name, self.seed = env, seed
-        self.budget_s, self.check_every, self.check_pairs, self.min_share = budget_s, check_every, check_pairs, min_share
+        self.budget_s, self.check_every = budget_s, check_every
+        self.check_pairs, self.min_share = check_pairs, min_share
         self.edges = coverage_edges(env)
         self.trained_s = 0.0
         self.next_check = check_every
@@ -63,12 +64,11 @@ class BehaviourClock(BaseCallback):
         def act(obs: np.ndarray) -> np.ndarray:
             return model.predict(obs, deterministic=True)[0]
 
-        # The dataset rollouts' episode seeds (ula.pipeline.rollout), so "behaviour" means what a dataset shows.
-        dataset = data.collect(self.env_name, [act], self.check_pairs, seed=500_000 + self.seed * 10_000,
+        # The dataset rollouts' episode seeds, so "behaviour" means what a dataset shows.
+        dataset = data.collect(self.env_name, [act], self.check_pairs, seed=data.rollout_seed(self.seed),
                                source={"policy": "bench"})
         cov = data.coverage(dataset, self.edges)
-        moving = (cov["increasing_steps"] + cov["decreasing_steps"]) / cov["pairs"]
-        self.checks.append((self.num_timesteps, self.trained_s, moving))
+        self.checks.append((self.num_timesteps, self.trained_s, data.moving_share(cov)))
         return data.moves_through_every_bin(cov, self.min_share)
 
     def _on_step(self) -> bool:
@@ -88,15 +88,15 @@ def sb3_model(config: PretrainConfig, tmp: Path):
 
 
 def sbx_model(config: PretrainConfig, tmp: Path, k: int = 8):
-    """sbx's SAC with the same settings as ``config.sac``, ``k`` updates per jit-compiled call."""
+    """sbx's SAC with the same settings as ``config.sac``, ``k`` updates per jit-compiled call (``tmp``: unused,
+    as sbx writes no files here)."""
     from sbx import SAC
 
     cfg = config.sac
-    env = Pretrainer(config, tmp).env
-    return SAC("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
-               learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, gamma=cfg.gamma, train_freq=k,
-               gradient_steps=k, n_steps=cfg.n_steps, target_entropy=cfg.target_entropy or "auto",
-               policy_kwargs={"net_arch": list(cfg.hidden)}, seed=config.seed, verbose=0)
+    return SAC("MlpPolicy", make_training_vec_env(config), learning_rate=cfg.learning_rate,
+               buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts, batch_size=cfg.batch_size,
+               gamma=cfg.gamma, train_freq=k, gradient_steps=k, n_steps=cfg.n_steps,
+               target_entropy=cfg.target_entropy or "auto", policy_kwargs={"net_arch": list(cfg.hidden)}, seed=config.seed, verbose=0)
 
 
 def contenders(env: str) -> dict[str, tuple[Callable, PretrainConfig]]:

@@ -261,11 +261,11 @@ def test_pretraining_moves_the_drawer_more_than_the_random_policy(tmp_path):
     policy = data.sac_policy(Pretrainer(config, tmp_path).run(), deterministic=True)
     env = envs.make("opening")
     edges = coverage_edges("opening")
-    ours = data.coverage(data.collect("opening", [policy], 2_000, seed=500_000, source={}), edges)
+    ours = data.coverage(data.collect("opening", [policy], 2_000, seed=data.rollout_seed(0), source={}), edges)
     rand = data.coverage(data.collect("opening", [data.random_policy(env, np.random.default_rng(0))], 2_000,
-                                      seed=500_000, source={}), edges)
-    moving = {k: (c["increasing_steps"] + c["decreasing_steps"]) / c["pairs"] for k, c in (("ours", ours),
-                                                                                             ("random", rand))}
+                                      seed=data.rollout_seed(0), source={}), edges)
+    env.close()
+    moving = {"ours": data.moving_share(ours), "random": data.moving_share(rand)}
     assert moving["ours"] > 5 * moving["random"], moving
     assert data.moves_through_every_bin(ours) and not data.moves_through_every_bin(rand)
 

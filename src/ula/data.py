@@ -157,6 +157,17 @@ def random_policy(env: Any, rng: np.random.Generator) -> Policy:
     return lambda obs: rng.uniform(low, high)
 
 
+def rollout_seed(seed: int) -> int:
+    """Seed of the first episode of a run's dataset rollouts: far from pre-training's episode seeds and below the
+    evaluation placements' (1,000,000 and up); each run seed gets 10,000 episodes of its own."""
+    return 500_000 + 10_000 * seed
+
+
+def moving_share(cov: dict[str, Any]) -> float:
+    """Share of a :func:`coverage`'s pairs that move the variable (either way)."""
+    return (cov["increasing_steps"] + cov["decreasing_steps"]) / max(cov["pairs"], 1)
+
+
 def collect(env_name: str, policies: list[Policy], n_pairs: int, seed: int, source: dict[str, Any]) -> Dataset:
     """Roll policies out (equal shares, whole episodes) until ``n_pairs`` pairs are collected.
 

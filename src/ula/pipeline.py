@@ -83,8 +83,7 @@ def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = Fa
             policies = [data.random_policy(env, np.random.default_rng(cfg.seed))]
             env.close()
             source = {"policy": "uniform-random", "seed": cfg.seed}
-        # Rollout episodes use seeds far from pre-training's and below the evaluation placements'.
-        dataset = data.collect(env_name, policies, cfg.n_pairs, seed=500_000 + cfg.seed * 10_000, source=source)
+        dataset = data.collect(env_name, policies, cfg.n_pairs, seed=data.rollout_seed(cfg.seed), source=source)
         dataset.save(path)
     cov = data.coverage(dataset, coverage_edges(config.pretrain.env))
     write_json_atomic(out / "datasets" / f"coverage_{method}.json", cov)

@@ -43,7 +43,6 @@ KINESTHETIC_RATIO = 23.5 / 14.0
 TELEOP_RATIO = 16.3 / 14.0
 """Dataset sizes relative to Ours' (the paper: |D| = 14k Ours, 23.5k Kinesthetic, 16.3k Teleop)."""
 
-ROLLOUT_SEED_BASE = 500_000  # as ``ula run``: episode seeds of Ours' and the ablation's rollouts, per seed
 # collect_demos resets episode i with seed * 100_000 + i: seeds from 20 put the demonstrations at 2,000,000 and
 # above, clear of the rollouts (500,000 + 10,000 s + i) and of the evaluation episodes (1,000,000 + i).
 DEMO_SEED_BASE = 20
@@ -276,7 +275,7 @@ def cell_dataset(config: ReproduceConfig, out: Path, env: str, method: str, seed
         policies = [data.random_policy(env_, np.random.default_rng(seed))]
         env_.close()
         source = {"policy": "uniform-random", "method": method, "seed": seed}
-    dataset = data.collect(env, policies, n_pairs, seed=ROLLOUT_SEED_BASE + 10_000 * seed, source=source)
+    dataset = data.collect(env, policies, n_pairs, seed=data.rollout_seed(seed), source=source)  # as ``ula run``
     dataset.save(path)
     return dataset
 
