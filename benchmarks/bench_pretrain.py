@@ -96,7 +96,8 @@ def sbx_model(config: PretrainConfig, tmp: Path, k: int = 8):
     return SAC("MlpPolicy", make_training_vec_env(config), learning_rate=cfg.learning_rate,
                buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts, batch_size=cfg.batch_size,
                gamma=cfg.gamma, train_freq=k, gradient_steps=k, n_steps=cfg.n_steps,
-               target_entropy=cfg.target_entropy or "auto", policy_kwargs={"net_arch": list(cfg.hidden)}, seed=config.seed, verbose=0)
+               target_entropy=cfg.target_entropy or "auto", policy_kwargs={"net_arch": list(cfg.hidden)},
+               seed=config.seed, verbose=0)
 
 
 def contenders(env: str) -> dict[str, tuple[Callable, PretrainConfig]]:
