@@ -266,10 +266,13 @@ def test_presets_resolve_env_and_seed():
     assert cfg.pretrain.env == "opening"
     assert cfg.pretrain.seed == cfg.rollout.seed == cfg.latent.seed == 7
     default = run_config.load_preset("default", "opening", 0)
-    assert default.pretrain.total_steps == 80_000 and default.eval.human.detour == 10
-    fast = run_config.load_preset("fast", "opening", 0)
-    assert fast.pretrain.n_envs == 8 and fast.pretrain.total_steps == 80_000
-    assert dataclasses.replace(fast.pretrain, n_envs=1, checkpoint_every=5_000) == default.pretrain
+    assert default.pretrain.n_envs == 8 and default.pretrain.total_steps == 160_000
+    assert default.eval.human.detour == 10
+    serial = run_config.load_preset("serial", "opening", 0)
+    assert serial.pretrain.n_envs == 1 and serial.pretrain.total_steps == 80_000
+    assert dataclasses.replace(serial.pretrain, n_envs=8, total_steps=160_000, checkpoint_every=16_000) == \
+        default.pretrain
+    assert dataclasses.replace(serial, pretrain=default.pretrain) == default  # only pre-training differs
     assert run_config.load_preset("reproduce", "opening", 0).eval.human.detour == 0  # as its grid was run
 
 

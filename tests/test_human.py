@@ -295,6 +295,19 @@ def test_evaluate_with_a_still_arm_measures_the_start_error(decoder_factory):
         assert set(episode) >= {"placement", "start", "goal", "final_error", "closest_error", "final_state"}
 
 
+def test_evaluation_on_two_workers_gives_the_same_episodes(decoder_factory):
+    """Sharing the episodes out among processes changes nothing: each is seeded by its index."""
+    env = envs.make("opening")
+    decoder = decoder_factory(env, seed=3, scale=3.0)
+    env.close()
+    config = EvalConfig(n_placements=1, human=HumanConfig(grid=3, horizon=2))
+    one = evaluate("opening", decoder, config, progress=False)
+    two = evaluate("opening", decoder, config, progress=False, workers=2)
+    assert two == one
+    start = [abs(g - s) for s in opening.START_OPENINGS for g in opening.GOAL_OPENINGS]
+    assert not np.allclose(one["closest_error"], start)  # the arm did move the drawer: a test of something
+
+
 def test_evaluation_placements_are_seeded_and_distinct():
     a = placements("opening", 5, seed=123)
     b = placements("opening", 5, seed=123)

@@ -252,12 +252,12 @@ def test_vectorised_run_checkpoints_at_its_steps_and_refuses_another_env_count(t
 
 @pytest.mark.slow
 def test_pretraining_moves_the_drawer_more_than_the_random_policy(tmp_path):
-    """The behaviour pre-training is for, on a small budget: the fast preset's settings for 24k env steps."""
+    """The behaviour pre-training is for, on a small budget: the default's settings for 24k env steps."""
     from ula import data
     from ula.config import load_preset
     from ula.pipeline import coverage_edges
 
-    config = dataclasses.replace(load_preset("fast", "opening", 0).pretrain, total_steps=24_000, progress=False)
+    config = dataclasses.replace(load_preset("default", "opening", 0).pretrain, total_steps=24_000, progress=False)
     policy = data.sac_policy(Pretrainer(config, tmp_path).run(), deterministic=True)
     env = envs.make("opening")
     edges = coverage_edges("opening")

@@ -44,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--decoder", type=Path, required=True, help="decoder file (.pt)")
     p.add_argument("--placement-seed", type=int, default=None, help="seed of the evaluation placements")
     p.add_argument("--placements", type=int, default=None, help="number of placements")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes the episodes are shared among (default: every core; results do not depend on it)")
     p = sub.add_parser("reproduce", help="every environment x method x seed of the paper's comparison, then a report")
     p.add_argument("--preset", choices=("quick", "full"), default="quick", help="quick (smoke) or full (hours)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"), help="output directory (resumes)")
@@ -69,6 +71,8 @@ def _dispatch(args: argparse.Namespace) -> int:
 
     from ula import envs, pipeline
     from ula.config import load_preset, to_dict
+    from ula.errors import ConfigError
+    from ula.evaluate import available_cores
     from ula.files import write_json_atomic
 
     if args.command in ("teleop", "study"):
@@ -103,7 +107,10 @@ def _dispatch(args: argparse.Namespace) -> int:
             ecfg = dataclasses.replace(ecfg, placement_seed=args.placement_seed)
         if args.placements is not None:
             ecfg = dataclasses.replace(ecfg, n_placements=args.placements)
-        result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg)
+        if args.workers is not None and args.workers < 1:
+            raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+        result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg,
+                                           workers=args.workers or available_cores())
         out.mkdir(parents=True, exist_ok=True)
         path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
         write_json_atomic(path, {"decoder": str(args.decoder), "preset": args.preset, "eval": to_dict(ecfg),

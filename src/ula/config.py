@@ -40,13 +40,14 @@ class RunConfig:
 
 
 def _default() -> RunConfig:
-    """``ula run``'s default: 80k SAC steps with fused Adam, one autoencoder, 10 evaluation placements, and a
-    simulated human that tries two-stroke detours (1 s + 1 s) when no held input helps.
+    """``ula run``'s default: SAC on 8 envs side by side, one update per 8 env steps (160k env steps, 20k updates,
+    fused Adam; snapshots every 16k env steps, the last 5 rolled out), one autoencoder, 10 evaluation
+    placements, and a simulated human that tries two-stroke detours (1 s + 1 s) when no held input helps.
 
-    About 13 minutes on an idle 2-core machine (758 s for seed 0); how each setting was chosen: docs/method.md.
+    How each setting was chosen, and what a run costs: docs/method.md.
     """
     return RunConfig(
-        pretrain=PretrainConfig(total_steps=80_000, checkpoint_every=5_000,
+        pretrain=PretrainConfig(total_steps=160_000, checkpoint_every=16_000, n_envs=8,
                                 sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3, fused_adam=True)),
         rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
@@ -54,16 +55,12 @@ def _default() -> RunConfig:
     )
 
 
-def _fast() -> RunConfig:
-    """The default with pre-training on 8 envs side by side, one SAC update per 8 env steps (80k env steps,
-    10k updates; snapshots every 8k env steps).
-
-    Its policy moves the drawer both ways at every opening ~3x sooner than the default's, and a whole Opening
-    run takes ~7.5 minutes instead of ~13, but its decoders are worse on some seeds (docs/method.md,
-    "Pre-training", and docs/results/fast/).
-    """
+def _serial() -> RunConfig:
+    """The previous default: one env, one SAC update per env step (80k steps; snapshots every 5k); the anchor of
+    ``benchmarks/bench_pretrain.py`` and the settings of the results made before the vectorised default."""
     base = _default()
-    return dataclasses.replace(base, pretrain=dataclasses.replace(base.pretrain, n_envs=8, checkpoint_every=8_000))
+    return dataclasses.replace(base, pretrain=dataclasses.replace(base.pretrain, n_envs=1, total_steps=80_000,
+                                                                  checkpoint_every=5_000))
 
 
 def _quick() -> RunConfig:
@@ -94,7 +91,7 @@ def _reproduce() -> RunConfig:
     )
 
 
-PRESETS: dict[str, typing.Callable[[], RunConfig]] = {"default": _default, "fast": _fast, "quick": _quick,
+PRESETS: dict[str, typing.Callable[[], RunConfig]] = {"default": _default, "serial": _serial, "quick": _quick,
                                                        "reproduce": _reproduce}
 
 

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+import multiprocessing
+import os
+import signal
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from ula import envs
@@ -65,32 +70,98 @@ def placements(env_name: str, n: int, seed: int) -> list[dict[str, float]]:
     return out
 
 
-def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool = True,
-             label: str = "eval") -> dict[str, Any]:
-    """Run the simulated human for every placement x start state x goal.
+def available_cores() -> int:
+    """CPU cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
-    Returns:
-        dict with per-episode records and the mean / std of the final and the closest state error.
-    """
+
+def ignore_sigint() -> None:
+    """Worker-process setup: Ctrl-C belongs to the parent, which stops its workers with ``Pool.terminate``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _cases(env_name: str, config: EvalConfig) -> list[tuple[dict[str, float], dict[str, Any], np.ndarray]]:
+    """Every (placement, start, goal) of the evaluation, in episode order."""
     env = envs.make(env_name)
     base = env.unwrapped
-    human = SimulatedHuman(base, decoder, config.human)
-    episodes = []
     cases = [(p, s, g) for p in placements(env_name, config.n_placements, config.placement_seed)
              for s in base.start_options() for g in base.goals()]
-    for i, (placement, start, goal) in enumerate(tqdm(cases, desc=label, disable=not progress, mininterval=1.0)):
+    env.close()
+    return cases
+
+
+class _Driver:
+    """The simulated human in one environment, driving the evaluation's episodes by index."""
+
+    def __init__(self, env_name: str, decoder: Decoder, config: EvalConfig) -> None:
+        self.env = envs.make(env_name)
+        self.human = SimulatedHuman(self.env.unwrapped, decoder, config.human)
+        self.cases = _cases(env_name, config)
+        self.seed = config.placement_seed
+
+    def episode(self, i: int) -> dict[str, Any]:
+        placement, start, goal = self.cases[i]
         options = {**start, "placement": placement, "q": envs.robot.HOME_Q}
-        result = run_episode(env, human, goal, options, seed=config.placement_seed + i)
-        episodes.append({
+        result = run_episode(self.env, self.human, goal, options, seed=self.seed + i)
+        return {
             "placement": placement,
             "start": {k: float(v) for k, v in start.items()},
             "goal": [float(x) for x in goal],
             "final_error": result["final_error"],
             "closest_error": result["closest_error"],
             "final_state": result["trajectory"][-1],
-        })
-    human.close()
-    env.close()
+        }
+
+    def close(self) -> None:
+        self.human.close()
+        self.env.close()
+
+
+_worker: _Driver | None = None
+
+
+def _start_worker(env_name: str, decoder: Decoder, config: EvalConfig) -> None:
+    global _worker
+    ignore_sigint()
+    torch.set_num_threads(1)
+    _worker = _Driver(env_name, decoder, config)
+
+
+def _worker_episode(i: int) -> dict[str, Any]:
+    assert _worker is not None
+    return _worker.episode(i)
+
+
+def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool = True,
+             label: str = "eval", workers: int = 1) -> dict[str, Any]:
+    """Run the simulated human for every placement x start state x goal.
+
+    With ``workers`` > 1 the episodes are shared out among that many processes, each looking ahead on one
+    thread; every episode is the same as with one worker (episodes are independent and seeded by index).
+
+    Returns:
+        dict with per-episode records and the mean / std of the final and the closest state error.
+    """
+    n = len(_cases(env_name, config))
+    bar = tqdm(total=n, desc=label, disable=not progress, mininterval=1.0)
+    if workers > 1 and n > 1:
+        single = dataclasses.replace(config, human=dataclasses.replace(config.human, threads=1))
+        with multiprocessing.get_context("spawn").Pool(
+                min(workers, n), initializer=_start_worker, initargs=(env_name, decoder, single)) as pool:
+            episodes = []
+            for episode in pool.imap(_worker_episode, range(n)):  # in episode order, handed out one at a time
+                episodes.append(episode)
+                bar.update()
+    else:
+        driver = _Driver(env_name, decoder, config)
+        try:
+            episodes = []
+            for i in range(n):
+                episodes.append(driver.episode(i))
+                bar.update()
+        finally:
+            driver.close()
+    bar.close()
     final = np.array([e["final_error"] for e in episodes])
     closest = np.array([e["closest_error"] for e in episodes])
     return {

@@ -21,7 +21,6 @@ import dataclasses
 import json
 import multiprocessing
 import shutil
-import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -31,7 +30,7 @@ import numpy as np
 from ula import data, envs, latent
 from ula.config import RunConfig, to_dict
 from ula.errors import ArtifactError
-from ula.evaluate import EvalConfig, evaluate
+from ula.evaluate import EvalConfig, available_cores, evaluate, ignore_sigint
 from ula.files import atomic_path, write_json_atomic
 from ula.pretrain import Pretrainer
 
@@ -141,11 +140,11 @@ def _train_one(config: RunConfig, out: Path, method: str, seed: int, path: Path,
     return path
 
 
-def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, label: str = "eval"
+def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, label: str = "eval", workers: int = 1
                      ) -> dict[str, Any]:
-    """Evaluate one decoder file with the simulated human."""
+    """Evaluate one decoder file with the simulated human (on ``workers`` processes)."""
     decoder = latent.Decoder.load(decoder_path, env_id=envs.env_id(env_name))
-    return evaluate(env_name, decoder, config, label=label)
+    return evaluate(env_name, decoder, config, label=label, workers=workers)
 
 
 def _timed(timings: dict[str, float], name: str, fn, *args, **kwargs):
@@ -156,12 +155,10 @@ def _timed(timings: dict[str, float], name: str, fn, *args, **kwargs):
     return value
 
 
-def _method_stages(config: RunConfig, out: Path, method: str, timings: dict[str, float]) -> dict[str, Any]:
-    """Rollout, training and evaluation of one method (pre-training done where the method needs it)."""
+def _method_stages(config: RunConfig, out: Path, method: str, timings: dict[str, float]) -> None:
+    """Rollout and training of one method (pre-training done where the method needs it)."""
     _timed(timings, f"rollout_{method}", rollout, config, out, method)
     _timed(timings, f"train_{method}", train, config, out, method)
-    return _timed(timings, f"eval_{method}", evaluate_decoder, config.pretrain.env,
-                  out / "decoders" / f"{method}.pt", config.eval, label=f"eval {method}")
 
 
 def _ablation(config: RunConfig, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
@@ -174,20 +171,18 @@ def _ablation(config: RunConfig, out: Path) -> tuple[dict[str, Any], dict[str, f
     config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, human=human))
     timings: dict[str, float] = {}
     with open(out / "ablation.log", "w") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        result = _method_stages(config, out, "random", timings)
+        _method_stages(config, out, "random", timings)
+        result = _timed(timings, "eval_random", evaluate_decoder, config.pretrain.env, out / "decoders" / "random.pt",
+                        config.eval, label="eval random")
     return result, timings
-
-
-def _ignore_sigint() -> None:
-    """Worker setup: Ctrl-C is this process's to handle; it stops the worker with ``Pool.terminate``."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]:
     """Pre-train, roll out, train and evaluate 'ours' and the random-policy ablation; writes results.json.
 
     The ablation needs no pre-training, so it runs in a second process beside it (pre-training keeps one core
-    busy with one torch thread); ``timings_s["total"]`` is the wall time of the whole run.
+    busy with one torch thread); once it is done, ours is evaluated on every core. ``timings_s["total"]`` is the
+    wall time of the whole run.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -195,14 +190,17 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
     env_name = config.pretrain.env
     timings: dict[str, float] = {}
     start = time.time()
-    pool = multiprocessing.get_context("spawn").Pool(1, initializer=_ignore_sigint)
+    pool = multiprocessing.get_context("spawn").Pool(1, initializer=ignore_sigint)
     try:
         ablation = pool.apply_async(_ablation, (config, out))
         _log(f"random-policy ablation: beside pre-training, log {out / 'ablation.log'}")
         _timed(timings, "pretrain", pretrain, config, out)
-        methods = {"ours": _method_stages(config, out, "ours", timings)}
-        methods["random"], ablation_timings = ablation.get()
+        _method_stages(config, out, "ours", timings)
+        random_result, ablation_timings = ablation.get()
         pool.close()  # the worker exits on its own and cleans up after itself
+        ours = _timed(timings, "eval_ours", evaluate_decoder, env_name, out / "decoders" / "ours.pt", config.eval,
+                      label="eval ours", workers=available_cores())
+        methods = {"ours": ours, "random": random_result}
     except BaseException:
         pool.terminate()  # an error or Ctrl-C in this process stops the ablation too; its outputs are atomic
         raise

@@ -26,7 +26,7 @@ _FREE, _HINGE, _SLIDE = (int(t) for t in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjt
 _SCENE = """<mujoco model="scene-{name}">
   <include file="{panda}"/>
   <compiler meshdir="{dir}" texturedir="{dir}"/>
-  <option timestep="0.002"/>
+  <option timestep="0.004"/>
   <visual>
     <global offwidth="960" offheight="720"/>
     <quality shadowsize="0"/>

@@ -5,7 +5,7 @@ maps the stick through the decoder (or the end-effector controller) to a target 
 split into ``inner_hz / control_hz`` = 5 **inner steps** of 20 ms; each re-reads the device for the stop button
 and disconnection (so a stop acts within 20 ms, not 100), passes the target through the safety layer with the
 latest state (the acceleration limit ramps toward it), sends the command, advances the robot by 20 ms (the
-simulator runs its own physics substeps, 10 x 2 ms) and offers a frame to the viewer. Deadlines are absolute
+simulator runs its own physics substeps, 5 x 4 ms) and offers a frame to the viewer. Deadlines are absolute
 (``t0 + k * period``), so lateness never accumulates; a step later than a whole period re-anchors the schedule
 and counts as an overrun.
 """

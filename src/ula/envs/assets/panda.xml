@@ -16,7 +16,7 @@
 -->
 <mujoco model="panda">
   <compiler angle="radian" autolimits="true"/>
-  <option integrator="implicitfast" timestep="0.002"/>
+  <option integrator="implicitfast" timestep="0.004"/>
   <default>
     <default class="panda">
       <joint armature="0.1" damping="1" frictionloss="0"/>

@@ -7,7 +7,7 @@
 -->
 <mujoco model="pouring">
   <include file="panda.xml"/>
-  <option timestep="0.002"/>
+  <option timestep="0.004"/>
   <visual>
     <global offwidth="960" offheight="720"/>
     <quality shadowsize="0"/>
