@@ -4,18 +4,18 @@
 
 Contenders, trained one after another in this run on the same env and machine:
 
-- ``default``: the ``default`` preset's pre-training (1 env, one update per step);
+- ``serial (previous default)``: the ``serial`` preset's pre-training (1 env, one update per step), the anchor;
 - ``SB3 defaults``: stable-baselines3's SAC with its own defaults (2x256 networks, lr 3e-4, gamma 0.99, ...);
-- ``sbx x8``: sbx (SB3's JAX sibling) with the default's settings, 8 jit-compiled updates per call
+- ``sbx x8``: sbx (SB3's JAX sibling) with the serial settings, 8 jit-compiled updates per call
   (``train_freq = gradient_steps = 8``), if ``sbx-rl`` is installed;
-- ``N envs, UTD 1/N``: the default's settings with N environments stepped side by side and one update per N
-  environment steps (``pretrain.n_envs``; 8 is the ``fast`` preset).
+- ``default (8 envs, UTD 1/8)`` and ``N envs, UTD 1/N``: the ``default`` preset's settings, N environments
+  stepped side by side and one update per N environment steps (``pretrain.n_envs``).
 
 Every ``--check-every`` environment steps the clock stops and the current policy (mean actions) is rolled out
 for ``--check-pairs`` steps on the dataset rollouts' episode distribution; the behaviour exists once that
 rollout moves the object both ways in every coverage bin (``ula.data.moves_through_every_bin``). A contender
 stops there, or at ``--budget`` seconds of training. Reported: env steps/s while training, seconds and env steps
-to the behaviour, and the ratios of those seconds to the default's and to SB3 defaults', all from this run.
+to the behaviour, and the ratios of those seconds to the anchor's and to SB3 defaults', all from this run.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from ula.config import load_preset
 from ula.pipeline import coverage_edges
 from ula.pretrain import PretrainConfig, Pretrainer, SACConfig, make_training_vec_env
 
+ANCHOR = "serial (previous default)"
 SB3_DEFAULTS = SACConfig(hidden=(256, 256), learning_rate=3e-4, batch_size=256, buffer_size=1_000_000,
                          learning_starts=100, gamma=0.99, n_steps=1, target_entropy=None)
 
@@ -101,19 +102,23 @@ def sbx_model(config: PretrainConfig, tmp: Path, k: int = 8):
 
 
 def contenders(env: str) -> dict[str, tuple[Callable, PretrainConfig]]:
-    base = dataclasses.replace(load_preset("default", env, 0).pretrain, progress=False, checkpoint_every=10**9)
+    def preset(name: str) -> PretrainConfig:
+        return dataclasses.replace(load_preset(name, env, 0).pretrain, progress=False, checkpoint_every=10**9)
+
+    serial, default = preset("serial"), preset("default")
     rows = {
-        "default": (sb3_model, base),
-        "SB3 defaults": (sb3_model, dataclasses.replace(base, sac=SB3_DEFAULTS)),
+        ANCHOR: (sb3_model, serial),
+        "SB3 defaults": (sb3_model, dataclasses.replace(serial, sac=SB3_DEFAULTS)),
     }
     try:
         import sbx  # noqa: F401
 
-        rows["sbx x8"] = (sbx_model, base)
+        rows["sbx x8"] = (sbx_model, serial)
     except ImportError:
         print("sbx-rl is not installed: its row is left out (pip install sbx-rl)")
     for n in (4, 8, 16):
-        rows[f"{n} envs, UTD 1/{n}"] = (sb3_model, dataclasses.replace(base, n_envs=n))
+        rows["default (8 envs, UTD 1/8)" if n == default.n_envs else f"{n} envs, UTD 1/{n}"] = (
+            sb3_model, dataclasses.replace(default, n_envs=n))
     return rows
 
 
@@ -157,8 +162,8 @@ def main() -> None:
 
     print(f"\n{args.env}, seeds {args.seeds}, budget {args.budget:.0f} s each, check every {args.check_every} steps "
           f"({args.check_pairs} steps, >= {args.min_share:.1%} each way per bin); {wall:.0f} s in all")
-    print(f"{'contender':22s} {'env steps/s':>11s} {'s to behaviour':>16s} {'steps to behaviour':>20s} "
-          f"{'vs default':>20s} {'vs SB3 defaults':>16s}")
+    print(f"{'contender':26s} {'env steps/s':>11s} {'s to behaviour':>16s} {'steps to behaviour':>20s} "
+          f"{'vs previous default':>20s} {'vs SB3 defaults':>16s}")
     for name in names:
         r = results[name]
         secs = mean_secs(name)
@@ -174,8 +179,8 @@ def main() -> None:
                 return f">{np.mean([x[1] for x in results[anchor]]) / secs:.1f}x"
             return f"{a / secs:.1f}x"
 
-        print(f"{name:22s} {np.mean([x[0] for x in r]):11.0f} {fmt_s:>16s} {fmt_n:>20s} "
-              f"{ratio('default'):>20s} {ratio('SB3 defaults'):>16s}")
+        print(f"{name:26s} {np.mean([x[0] for x in r]):11.0f} {fmt_s:>16s} {fmt_n:>20s} "
+              f"{ratio(ANCHOR):>20s} {ratio('SB3 defaults'):>16s}")
     print("s to behaviour: mean over seeds of training seconds (checks excluded) until the check passes; ratios:")
     print("the anchor's seconds over the contender's (> : the anchor did not get there within its budget).")
 

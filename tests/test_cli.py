@@ -276,6 +276,15 @@ def test_presets_resolve_env_and_seed():
     assert run_config.load_preset("reproduce", "opening", 0).eval.human.detour == 0  # as its grid was run
 
 
+def test_presets_take_the_reach_weight_of_the_environment_unless_the_file_sets_it(tmp_path):
+    assert run_config.load_preset("default", "opening", 0).pretrain.reward.distance_weight == 1.0
+    assert run_config.load_preset("default", "reaching", 0).pretrain.reward.distance_weight == 5.0
+    assert run_config.load_preset("quick", "pouring", 0).pretrain.reward.distance_weight == 5.0
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({"pretrain": {"reward": {"distance_weight": 2}}}))
+    assert run_config.load_preset(str(path), "reaching", 0).pretrain.reward.distance_weight == 2.0
+
+
 def test_preset_file_overrides_and_coerces(tmp_path):
     path = tmp_path / "p.json"
     path.write_text(json.dumps({"base": "quick", "pretrain": {"total_steps": 900, "sac": {"hidden": [8, 8],

@@ -31,7 +31,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("env", help="environment name (e.g. opening)")
         p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
         p.add_argument("--seed", type=int, default=0, help="seed of every stage")
-        p.add_argument("--preset", default="default", help="preset name (default, fast, quick) or JSON file")
+        p.add_argument("--preset", default="default", help="preset name (default, serial, quick, reproduce) or JSON file")
         return p
 
     stage("run", "pre-train, roll out, train and evaluate (ours and the random-policy ablation)")

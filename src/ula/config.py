@@ -2,7 +2,8 @@
 
 A preset is a name (``default``, ``quick``) or the path of a JSON file that names a base preset and
 overrides fields, e.g. ``{"base": "default", "pretrain": {"total_steps": 80000}, "eval": {"n_placements": 20}}``.
-Unknown fields and values of the wrong type are rejected with the field's name.
+Unknown fields and values of the wrong type are rejected with the field's name. The environment sets the weight
+of its reward's reach term (``PandaTaskEnv.reach_weight``) unless the preset file does.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ula import envs
 from ula.data import RolloutConfig
 from ula.errors import ConfigError
 from ula.evaluate import EvalConfig, SelectConfig
@@ -151,13 +153,22 @@ def load_preset(preset: str, env: str, seed: int) -> RunConfig:
         if base not in PRESETS:
             raise ConfigError(f"preset field 'base' must be one of {', '.join(PRESETS)}, got {base!r}")
         config = PRESETS[base]()
-    config = override(config, changes)
+    config = override(_scene_defaults(config, env), changes)
     return dataclasses.replace(
         config,
         pretrain=dataclasses.replace(config.pretrain, env=env, seed=seed),
         rollout=dataclasses.replace(config.rollout, seed=seed),
         latent=dataclasses.replace(config.latent, seed=seed),
     )
+
+
+def _scene_defaults(config: RunConfig, env: str) -> RunConfig:
+    """``config`` with the settings the scene owns: the weight of its reward's reach term."""
+    made = envs.make(env)
+    weight = float(made.unwrapped.reach_weight)
+    made.close()
+    reward = dataclasses.replace(config.pretrain.reward, distance_weight=weight)
+    return dataclasses.replace(config, pretrain=dataclasses.replace(config.pretrain, reward=reward))
 
 
 def to_dict(config: Any) -> dict[str, Any]:

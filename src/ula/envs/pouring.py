@@ -44,6 +44,7 @@ class PouringEnv(PandaTaskEnv):
     error_names = ("lip_height", "mouth_dx", "mouth_dy", "mouth_dz")
     contact_sites = ("bowl",)
     latent_dim = 1
+    reach_weight = 5.0
     placement_range = PLACEMENT_RANGE
     placement_body = "bowl"
 

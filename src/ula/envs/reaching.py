@@ -36,6 +36,7 @@ class ReachingEnv(PandaTaskEnv):
     error_names = ("ee_along", "ee_across", "ee_above")
     contact_sites = CUPS
     latent_dim = 1
+    reach_weight = 5.0
     placement_range = PLACEMENT_RANGE
     placement_body = "cups"
 
