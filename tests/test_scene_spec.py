@@ -153,6 +153,17 @@ def test_scene_files_are_written_once_per_content(door_copy):
     assert mujoco.MjModel.from_xml_path(str(a.scene_xml)).nu == 8  # 7 arm joints + the gripper
 
 
+def test_a_scene_sets_the_weight_of_its_reach_term(tmp_path):
+    from ula.config import load_preset
+
+    assert load_preset("default", str(DOOR), 0).pretrain.reward.distance_weight == 1.0
+    raw = door_raw()
+    raw["name"] = "door_reach3"
+    raw["reach_weight"] = 3
+    path = write_json(tmp_path / "scene", raw)
+    assert load_preset("default", str(path), 0).pretrain.reward.distance_weight == 3.0
+
+
 def test_a_second_scene_with_a_taken_name_is_refused(door_copy):
     envs.env_id(DOOR)
     with pytest.raises(EnvironmentSpecError, match="field 'name'.*already registered"):
@@ -188,6 +199,7 @@ MALFORMED = {
     "entropy": _set("entropy", ["opening"]),
     "error": _set("error", ["door_angle", "handle_y"]),
     "contact_sites[0]": _set("contact_sites", ["knob"]),
+    "reach_weight": _set("reach_weight", 0),
     "goals[1]": _set("goals", [[0.4], [0.8, 0.1]]),
     "starts[0].drawer": _set("starts", [{"drawer": 0.0}]),
     "placement.body": lambda r: r["placement"].__setitem__("body", "door"),

@@ -178,6 +178,7 @@ class SceneEnv(PandaTaskEnv):
         self.entropy_names = s.entropy
         self.error_names = s.error
         self.contact_sites = s.contact_sites
+        self.reach_weight = s.reach_weight
         self.latent_dim = s.latent_dim
         self.placement_range = dict(s.placement)
         self.placement_body = s.placement_body

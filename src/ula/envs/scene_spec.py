@@ -32,8 +32,8 @@ from ula.errors import EnvironmentSpecError
 
 ID_PREFIX = "ula/Scene-"
 SPEC_FILES = ("scene.toml", "scene.json")
-FIELDS = ("name", "objects", "latent_dim", "gripper", "state", "entropy", "error", "contact_sites", "placement",
-          "initial", "goals", "starts", "coverage")
+FIELDS = ("name", "objects", "latent_dim", "gripper", "state", "entropy", "error", "contact_sites", "reach_weight",
+          "placement", "initial", "goals", "starts", "coverage")
 REQUIRED = ("name", "objects", "state", "entropy", "error", "contact_sites", "goals", "coverage")
 AXES = {"x": 0, "y": 1, "z": 2}
 FREE_KEYS = ("x", "y", "yaw")
@@ -64,6 +64,7 @@ class SceneSpec:
     entropy: tuple[str, ...]
     error: tuple[str, ...]
     contact_sites: tuple[str, ...]
+    reach_weight: float
     placement_body: str | None
     placement: dict[str, tuple[float, float]]
     initial_prob: float
@@ -221,6 +222,9 @@ def _parse(file: Path, raw: dict[str, Any]) -> dict[str, Any]:
     latent_dim = raw.get("latent_dim", 1)
     if latent_dim not in (1, 2) or isinstance(latent_dim, bool):
         raise spec_error(file, "latent_dim", f"must be 1 or 2 (a joystick), got {latent_dim!r}")
+    reach_weight = _num(file, "reach_weight", raw.get("reach_weight", 1.0))
+    if not reach_weight > 0:
+        raise spec_error(file, "reach_weight", f"must be > 0, got {reach_weight}")
     gripper = raw.get("gripper", "closed")
     if gripper not in ("open", "closed"):
         raise spec_error(file, "gripper", f"must be 'open' or 'closed', got {gripper!r}")
@@ -284,7 +288,8 @@ def _parse(file: Path, raw: dict[str, Any]) -> dict[str, Any]:
     return {
         "path": file, "name": name, "objects": objects, "latent_dim": int(latent_dim), "gripper": gripper,
         "state": state, "entropy": _run(file, "entropy", raw["entropy"], names), "error": error,
-        "contact_sites": _names(file, "contact_sites", raw["contact_sites"]), "placement_body": body,
+        "contact_sites": _names(file, "contact_sites", raw["contact_sites"]), "reach_weight": reach_weight,
+        "placement_body": body,
         "placement": placement, "initial_prob": prob, "initial": initial, "goals": tuple(out_goals),
         "starts": tuple(out_starts), "coverage_edges": _coverage(file, raw["coverage"]),
     }
