@@ -77,8 +77,9 @@ class PandaTaskEnv(gym.Env):
     reach_weight: ClassVar[float] = 1.0
     """Weight of the reach term in this scene's intrinsic reward (``reward.distance_weight``; 1 in the paper),
     which the presets take unless they set it. Scenes whose entropy term rewards moving the hand anywhere
-    (the hand's own position in Reaching, the cup's mouth in Pouring) need a stronger pull back to the objects
-    (docs/method.md, "Environments where the method does not learn at weight 1")."""
+    (the hand's own position in Reaching, the cup's mouth in Pouring), or where the hand must stay at a small
+    object to move it (the ball in Pushing), need a stronger pull back to the objects (docs/method.md,
+    "Environments")."""
     placement_range: ClassVar[dict[str, tuple[float, float]]] = {}
     """p(M): uniform range per placement key ('x', 'y' in m, 'yaw' in rad), drawn per episode."""
     placement_body: str | None = None

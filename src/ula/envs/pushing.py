@@ -34,6 +34,7 @@ class PushingEnv(PandaTaskEnv):
     error_names = ("ball_x", "ball_y")
     contact_sites = ("ball",)
     latent_dim = 2
+    reach_weight = 5.0
     placement_range = PLACEMENT_RANGE
 
     def __init__(self, **kwargs: Any) -> None:
