@@ -93,10 +93,10 @@ def _cases(env_name: str, config: EvalConfig) -> list[tuple[dict[str, float], di
 class _Driver:
     """The simulated human in one environment, driving the evaluation's episodes by index."""
 
-    def __init__(self, env_name: str, decoder: Decoder, config: EvalConfig) -> None:
+    def __init__(self, env_name: str, decoder: Decoder, config: EvalConfig, cases: list[tuple[Any, ...]]) -> None:
         self.env = envs.make(env_name)
         self.human = SimulatedHuman(self.env.unwrapped, decoder, config.human)
-        self.cases = _cases(env_name, config)
+        self.cases = cases
         self.seed = config.placement_seed
 
     def episode(self, i: int) -> dict[str, Any]:
@@ -120,11 +120,11 @@ class _Driver:
 _worker: _Driver | None = None
 
 
-def _start_worker(env_name: str, decoder: Decoder, config: EvalConfig) -> None:
+def _start_worker(env_name: str, decoder: Decoder, config: EvalConfig, cases: list[tuple[Any, ...]]) -> None:
     global _worker
     ignore_sigint()
     torch.set_num_threads(1)
-    _worker = _Driver(env_name, decoder, config)
+    _worker = _Driver(env_name, decoder, config, cases)
 
 
 def _worker_episode(i: int) -> dict[str, Any]:
@@ -142,18 +142,19 @@ def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool
     Returns:
         dict with per-episode records and the mean / std of the final and the closest state error.
     """
-    n = len(_cases(env_name, config))
+    cases = _cases(env_name, config)
+    n = len(cases)
     bar = tqdm(total=n, desc=label, disable=not progress, mininterval=1.0)
     if workers > 1 and n > 1:
         single = dataclasses.replace(config, human=dataclasses.replace(config.human, threads=1))
         with multiprocessing.get_context("spawn").Pool(
-                min(workers, n), initializer=_start_worker, initargs=(env_name, decoder, single)) as pool:
+                min(workers, n), initializer=_start_worker, initargs=(env_name, decoder, single, cases)) as pool:
             episodes = []
             for episode in pool.imap(_worker_episode, range(n)):  # in episode order, handed out one at a time
                 episodes.append(episode)
                 bar.update()
     else:
-        driver = _Driver(env_name, decoder, config)
+        driver = _Driver(env_name, decoder, config, cases)
         try:
             episodes = []
             for i in range(n):
