@@ -5,11 +5,17 @@ Expensive artifacts are made once per session; tests that change them work on a 
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
+
+# gymnasium's check_env renders a frame: headless Linux test machines render offscreen with EGL (set before MuJoCo
+# is imported, which fixes its backend then; ula itself leaves the variable to the user).
+if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 import pytest
@@ -132,6 +138,17 @@ def pretrain_dir(tmp_path_factory) -> Path:
     config = PretrainConfig(total_steps=TINY_STEPS, checkpoint_every=TINY_EVERY, progress=False, sac=TINY_SAC)
     Pretrainer(config, out).run()
     return out
+
+
+@pytest.fixture
+def tiny_preset(tmp_path) -> Path:
+    """A preset file with the settings of ``pretrain_dir``'s run, so a command on a copy of it resumes it."""
+    path = tmp_path / "tiny.json"
+    path.write_text(json.dumps({"base": "quick", "pretrain": {
+        "total_steps": TINY_STEPS, "checkpoint_every": TINY_EVERY,
+        "sac": {"hidden": list(TINY_SAC.hidden), "batch_size": TINY_SAC.batch_size,
+                "learning_starts": TINY_SAC.learning_starts}}}))
+    return path
 
 
 def run_cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -15,24 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import assert_one_line_error
 
 from ula import config as run_config
 from ula import pipeline
-from ula.cli import main as cli_main
 from ula.errors import ConfigError
 from ula.evaluate import EvalConfig
 from ula.latent import Decoder
-
-
-def assert_one_line_error(proc, *fragments: str) -> str:
-    assert proc.returncode != 0
-    assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith("ula: error:"), lines[0]
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
-    return lines[0]
 
 
 # ----- the quick run -----
@@ -151,116 +140,6 @@ def test_train_force_retrains(quick_run, tmp_path):
     Decoder.load(pipeline.train(cfg, out, "ours", force=True), env_id="ula/Opening-v0")  # force: trained anew
 
 
-# ----- bad input: one line, non-zero exit, no traceback (artifacts from the fast fixtures, not the quick run) -----
-def test_unknown_env(tmp_path, cli):
-    proc = cli("run", "juggling", "--preset", "quick", "--out", str(tmp_path / "x"), cwd=tmp_path)
-    assert_one_line_error(proc, "unknown environment 'juggling'", "opening")
-    assert not (tmp_path / "x").exists()  # refused before any work
-
-
-def test_missing_decoder(tmp_path, cli):
-    proc = cli("eval", "opening", "--decoder", str(tmp_path / "nope.pt"), "--preset", "quick", "--out",
-               str(tmp_path), cwd=tmp_path)
-    assert_one_line_error(proc, "does not exist")
-
-
-@pytest.mark.parametrize("kind", ["garbage", "truncated"])
-def test_corrupt_decoder(decoder_file, tmp_path, cli, kind):
-    path = tmp_path / "bad.pt"
-    raw = decoder_file.read_bytes()
-    path.write_bytes(b"garbage" * 100 if kind == "garbage" else raw[: len(raw) // 2])
-    proc = cli("eval", "opening", "--decoder", str(path), "--preset", "quick", "--out", str(tmp_path), cwd=tmp_path)
-    assert_one_line_error(proc, "corrupt")
-
-
-def test_decoder_for_another_env(decoder_file, tmp_path, cli):
-    decoder = Decoder.load(decoder_file)
-    decoder.meta["env_id"] = "ula/Pushing-v0"
-    path = decoder.save(tmp_path / "pushing.pt")
-    proc = cli("eval", "opening", "--decoder", str(path), "--preset", "quick", "--out", str(tmp_path), cwd=tmp_path)
-    assert_one_line_error(proc, "ula/Pushing-v0")
-
-
-@pytest.mark.parametrize("name", ["model.zip", "replay.pkl"])
-def test_corrupt_checkpoint(pretrain_dir, tmp_path, cli, name):
-    out = tmp_path / "run"
-    shutil.copytree(pretrain_dir, out / "pretrain")
-    (out / "pretrain" / "checkpoint" / name).write_bytes(b"\x80\x04junk")
-    proc = cli("pretrain", "opening", "--preset", "quick", "--out", str(out), cwd=tmp_path)
-    assert_one_line_error(proc, "checkpoint", "corrupt")
-
-
-def test_run_with_corrupt_checkpoint_stops_the_ablation_too(pretrain_dir, tmp_path, cli):
-    out = tmp_path / "run"
-    shutil.copytree(pretrain_dir, out / "pretrain")
-    (out / "pretrain" / "checkpoint" / "model.zip").write_bytes(b"junk")
-    proc = cli("run", "opening", "--preset", "quick", "--out", str(out), cwd=tmp_path, timeout=120)
-    assert_one_line_error(proc, "checkpoint", "corrupt")
-    assert not (out / "results.json").exists()
-
-
-# Run as a user runs them: a fresh interpreter per case.
-PRESET_CASES = {
-    "unknown field": ({"pretrain": {"bogus": 1}}, "pretrain.bogus"),
-    "wrong type": ({"pretrain": {"total_steps": "many"}}, "pretrain.total_steps"),
-    "negative total_steps": ({"pretrain": {"total_steps": -5}}, "total_steps"),
-}
-# The same error path in process (``ula.cli.main``), where a fresh interpreter per case would cost seconds.
-MORE_PRESET_CASES = {
-    "unknown section": ({"training": {}}, "training"),
-    "bool for int": ({"rollout": {"n_pairs": True}}, "rollout.n_pairs"),
-    "float for int": ({"pretrain": {"total_steps": 1.5}}, "pretrain.total_steps"),
-    "list of strings for hidden": ({"latent": {"hidden": ["a"]}}, "latent.hidden"),
-    "even grid": ({"base": "quick", "eval": {"human": {"grid": 4}}}, "grid"),
-    "zero log_eps": ({"pretrain": {"reward": {"log_eps": 0}}}, "log_eps"),
-    "bad base": ({"base": "huge"}, "base"),
-    "section not an object": ({"pretrain": 3}, "pretrain"),
-    "not an object": ([1, 2], "JSON object"),
-}
-
-
-@pytest.mark.parametrize("case", sorted(PRESET_CASES))
-def test_invalid_preset_file(tmp_path, cli, case):
-    preset, fragment = PRESET_CASES[case]
-    path = tmp_path / "preset.json"
-    path.write_text(json.dumps(preset))
-    proc = cli("run", "opening", "--preset", str(path), "--out", str(tmp_path / "x"), cwd=tmp_path)
-    assert_one_line_error(proc, fragment)
-    assert not (tmp_path / "x").exists()  # refused before any work
-
-
-def main_in_process(capsys, *args: str) -> subprocess.CompletedProcess:
-    code = cli_main(list(args))
-    captured = capsys.readouterr()
-    return subprocess.CompletedProcess(args, code, captured.out, captured.err)
-
-
-@pytest.mark.parametrize("case", sorted(MORE_PRESET_CASES))
-def test_invalid_preset_file_in_process(tmp_path, capsys, case):
-    preset, fragment = MORE_PRESET_CASES[case]
-    path = tmp_path / "preset.json"
-    path.write_text(json.dumps(preset))
-    proc = main_in_process(capsys, "run", "opening", "--preset", str(path), "--out", str(tmp_path / "x"))
-    assert proc.returncode == 2
-    assert_one_line_error(proc, fragment)
-    assert not (tmp_path / "x").exists()
-
-
-def test_malformed_preset_file_and_unknown_preset_name(tmp_path, capsys):
-    path = tmp_path / "preset.json"
-    path.write_text("{not json")
-    assert_one_line_error(main_in_process(capsys, "run", "opening", "--preset", str(path), "--out", str(tmp_path)),
-                          "not valid JSON")
-    assert_one_line_error(main_in_process(capsys, "run", "opening", "--preset", "nopreset", "--out", str(tmp_path)),
-                          "unknown preset 'nopreset'")
-
-
-def test_missing_dataset_for_train(tmp_path, cli):
-    proc = cli("train", "opening", "--preset", "quick", "--out", str(tmp_path / "empty"), cwd=tmp_path)
-    assert_one_line_error(proc, "does not exist")
-
-
-# ----- presets, in process -----
 def test_presets_resolve_env_and_seed():
     cfg = run_config.load_preset("quick", "opening", 7)
     assert cfg.pretrain.env == "opening"

@@ -415,3 +415,27 @@ def test_servo_setpoint_rules():
     np.testing.assert_array_equal(released, [0.0, 0.0, 0.01, 0.0, 0.0, -0.01, 0.0])  # snapped where it moved
     held = servo.setpoint(np.full(7, 0.004), q, np.zeros(7), np.zeros(7))
     np.testing.assert_array_equal(held, np.full(7, 0.004))  # a held load's offset stays
+
+
+def test_import_leaves_the_environment_alone_and_rendering_says_what_it_needs(tmp_path):
+    """Importing ula sets no variable (MuJoCo on macOS rejects MUJOCO_GL=egl); without a display, rendering asks
+    for an offscreen backend, and with MUJOCO_GL=egl it renders."""
+    import os
+    import subprocess
+
+    script = ("import os, ula, ula.cli, ula.envs\n"
+              "print('MUJOCO_GL' in os.environ)\n"
+              "env = ula.envs.make('opening', render_mode='rgb_array'); env.reset(seed=0)\n"
+              "try:\n    print(env.render().shape)\n"
+              "except ula.errors.RenderError as exc:\n    print(exc)\n")
+    base = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MUJOCO_GL")}
+    out = subprocess.run([sys.executable, "-c", script], env=base, capture_output=True, text=True, timeout=120,
+                         cwd=tmp_path, check=True).stdout.splitlines()
+    assert out[0] == "False"
+    assert "MUJOCO_GL=egl" in out[1]
+    if sys.platform.startswith("linux"):
+        egl = subprocess.run([sys.executable, "-c", script], env={**base, "MUJOCO_GL": "egl"}, capture_output=True,
+                             text=True, timeout=120, cwd=tmp_path, check=False)
+        if egl.returncode != 0 or "(360, 480, 3)" not in egl.stdout:
+            pytest.skip(f"no EGL on this machine: {egl.stdout[-300:]}{egl.stderr[-300:]}")
+        assert egl.stdout.splitlines()[1] == "(360, 480, 3)"

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pickle
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from stable_baselines3 import SAC
 
 from ula import envs
@@ -60,9 +62,14 @@ def test_wrapper_reward_is_entropy_minus_distance():
     env.close()
 
 
+def saved_reward(ckpt: Path):
+    """The intrinsic reward (kNN buffer) held by a checkpoint's envs."""
+    return pickle.loads((ckpt / "state.pkl").read_bytes())["envs"][0].env.reward_fn
+
+
 def test_tiny_run_writes_checkpoints_and_snapshots(pretrain_dir):
     ckpt = pretrain_dir / "checkpoint"
-    for name in ("model.zip", "replay.pkl", "state.npz", "progress.json"):
+    for name in ("model.zip", "replay.pkl", "state.pkl", "progress.json"):
         assert (ckpt / name).exists(), name
     progress = json.loads((ckpt / "progress.json").read_text())
     assert progress["steps"] == 300
@@ -72,8 +79,7 @@ def test_tiny_run_writes_checkpoints_and_snapshots(pretrain_dir):
     assert (pretrain_dir / "policy.pt").exists()
     assert sorted(p.name for p in pretrain_dir.iterdir()) == ["checkpoint", "policy.pt", "snapshots", "tb"]
     assert any((pretrain_dir / "tb").rglob("events.out.tfevents.*"))
-    state = np.load(ckpt / "state.npz")
-    assert int(state["count"]) == 300
+    assert saved_reward(ckpt).count == 300
     model = SAC.load(ckpt / "model.zip", device="cpu")
     assert model.num_timesteps == 300
     assert model._n_updates == 300 - 100  # one update per step after learning_starts
@@ -92,7 +98,7 @@ def test_resume_continues_instead_of_starting_over(pretrain_dir, tmp_path):
     np.testing.assert_array_equal(model.replay_buffer.observations, saved.replay_buffer.observations)
     np.testing.assert_array_equal(model.replay_buffer.actions, saved.replay_buffer.actions)
     assert run.reward_fn.count == 300
-    np.testing.assert_array_equal(run.reward_fn.buffer, np.load(out / "checkpoint" / "state.npz")["buffer"])
+    np.testing.assert_array_equal(run.reward_fn.buffer, saved_reward(out / "checkpoint").buffer)
 
     Pretrainer(tiny(400), out).run()
     progress = json.loads((out / "checkpoint" / "progress.json").read_text())
@@ -100,9 +106,59 @@ def test_resume_continues_instead_of_starting_over(pretrain_dir, tmp_path):
     resumed = SAC.load(out / "checkpoint" / "model.zip", device="cpu")
     assert resumed.num_timesteps == 400
     assert resumed._n_updates == 300  # 200 before, 100 after: learning did not wait for learning_starts again
-    assert int(np.load(out / "checkpoint" / "state.npz")["count"]) == 400
+    assert saved_reward(out / "checkpoint").count == 400
     snaps = sorted(p.name for p in (out / "snapshots").glob("policy_*.pt"))
     assert snaps[-1] == "policy_00000400.pt" and len(snaps) == 4
+
+
+def _weights(path: Path) -> dict:
+    return torch.load(path, weights_only=False)["state_dict"]
+
+
+@pytest.mark.parametrize("n_envs, every", [(1, 100), (4, 80)])
+def test_a_resumed_run_is_the_run_that_never_stopped(tmp_path, n_envs, every):
+    """Stopped after two checkpoints and resumed, pre-training makes the same updates on the same data: the final
+    policy, the replay buffer and every snapshot on the way are equal to an uninterrupted run's."""
+    total = 3 * every
+    Pretrainer(tiny(total, every, n_envs=n_envs), tmp_path / "whole").run()
+    Pretrainer(tiny(2 * every, every, n_envs=n_envs), tmp_path / "cut").run()
+    Pretrainer(tiny(total, every, n_envs=n_envs), tmp_path / "cut").run()
+    whole, cut = (_weights(tmp_path / name / "policy.pt") for name in ("whole", "cut"))
+    assert all(torch.equal(whole[k], cut[k]) for k in whole)
+    buffers = [SAC.load(tmp_path / name / "checkpoint" / "model.zip", device="cpu") for name in ("whole", "cut")]
+    for model, name in zip(buffers, ("whole", "cut")):
+        model.load_replay_buffer(tmp_path / name / "checkpoint" / "replay.pkl")
+    np.testing.assert_array_equal(buffers[0].replay_buffer.observations, buffers[1].replay_buffer.observations)
+    np.testing.assert_array_equal(buffers[0].replay_buffer.actions, buffers[1].replay_buffer.actions)
+    # Snapshots equal, except the one the stopped run ended at: a finished run's last snapshot is its final
+    # policy (after the last update), the same step of a longer run is the policy before that update.
+    for snap in sorted((tmp_path / "whole" / "snapshots").iterdir()):
+        a, b = _weights(snap), _weights(tmp_path / "cut" / "snapshots" / snap.name)
+        assert all(torch.equal(a[k], b[k]) for k in a) == (snap.name != f"policy_{2 * every:08d}.pt"), snap.name
+
+
+@pytest.mark.slow
+def test_killed_anywhere_the_rerun_gives_the_same_policy(tmp_path):
+    """``kill -9`` in the middle of pre-training (after its first checkpoint), then the same command again."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    preset = tmp_path / "p.json"
+    preset.write_text(json.dumps({"base": "quick", "pretrain": {"total_steps": 2400, "checkpoint_every": 600}}))
+    command = [sys.executable, "-m", "ula.cli", "pretrain", "opening", "--preset", str(preset), "--out"]
+    subprocess.run([*command, str(tmp_path / "whole")], check=True, capture_output=True, timeout=600)
+    proc = subprocess.Popen([*command, str(tmp_path / "cut")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    progress = tmp_path / "cut" / "pretrain" / "checkpoint" / "progress.json"
+    while not progress.exists() and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    subprocess.run([*command, str(tmp_path / "cut")], check=True, capture_output=True, timeout=600)
+    whole, cut = (_weights(tmp_path / name / "pretrain" / "policy.pt") for name in ("whole", "cut"))
+    assert all(torch.equal(whole[k], cut[k]) for k in whole)
 
 
 @pytest.fixture(scope="module")
@@ -174,7 +230,7 @@ def test_finished_run_is_not_trained_again(pretrain_dir, tmp_path):
     ("model.zip", b"not a zip file"),
     ("replay.pkl", b"not a pickle"),
     ("replay.pkl", b""),
-    ("state.npz", b"not numpy"),
+    ("state.pkl", b"not a pickle"),
     ("progress.json", b"{not json"),
 ])
 def test_corrupt_checkpoint_raises_artifact_error(pretrain_dir, tmp_path, name, content):
@@ -245,8 +301,8 @@ def test_vectorised_run_checkpoints_at_its_steps_and_refuses_another_env_count(t
     assert snaps == ["policy_00000080.pt", "policy_00000160.pt"]
     model = Pretrainer(config, tmp_path)._resume()
     assert model.num_timesteps == 160 and model.n_envs == 4
-    assert int(np.load(tmp_path / "checkpoint" / "state.npz")["count"]) == 160
-    with pytest.raises(ArtifactError, match="n_envs = 4, not 1"):
+    assert saved_reward(tmp_path / "checkpoint").count == 160
+    with pytest.raises(ArtifactError, match=r"other settings \(n_envs: 4 -> 1\)"):
         Pretrainer(dataclasses.replace(config, n_envs=1), tmp_path).run()
 
 

@@ -18,19 +18,28 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
+from ula.arguments import count, finite_float, seed, writable_dir
 from ula.errors import UlaError
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose usage errors are one ``ula: error:`` line and exit status 2, like every other error."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"ula: error: {message} (see `{self.prog} --help`)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ula", description="Unsupervised latent actions for assistive teleoperation.")
+    parser = _Parser(prog="ula", description="Unsupervised latent actions for assistive teleoperation.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def stage(name: str, help_: str) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_)
         p.add_argument("env", help="environment name (e.g. opening)")
         p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
-        p.add_argument("--seed", type=int, default=0, help="seed of every stage")
+        p.add_argument("--seed", type=seed, default=0, help="seed of every stage")
         p.add_argument("--preset", default="default", help="preset name (default, serial, quick, reproduce) or JSON file")
         return p
 
@@ -42,23 +51,23 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--force", action="store_true", help="redo even if the output exists")
     p = stage("eval", "evaluate a decoder with the simulated human")
     p.add_argument("--decoder", type=Path, required=True, help="decoder file (.pt)")
-    p.add_argument("--placement-seed", type=int, default=None, help="seed of the evaluation placements")
-    p.add_argument("--placements", type=int, default=None, help="number of placements")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--placement-seed", type=seed, default=None, help="seed of the evaluation placements")
+    p.add_argument("--placements", type=count, default=None, help="number of placements")
+    p.add_argument("--workers", type=count, default=None,
                    help="processes the episodes are shared among (default: every core; results do not depend on it)")
     p = sub.add_parser("reproduce", help="every environment x method x seed of the paper's comparison, then a report")
     p.add_argument("--preset", choices=("quick", "full"), default="quick", help="quick (smoke) or full (hours)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"), help="output directory (resumes)")
     p.add_argument("--envs", default=None, help="comma-separated subset of the environments")
     p.add_argument("--methods", default=None, help="comma-separated subset of the methods")
-    p.add_argument("--seeds", type=int, default=None, help="number of seeds (0..N-1)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--seeds", type=count, default=None, help="number of seeds (0..N-1)")
+    p.add_argument("--jobs", type=count, default=None, help="worker processes (default: one per core)")
     p = sub.add_parser("demos", help="scripted Teleop / Kinesthetic demonstrations and their coverage")
     p.add_argument("env", help="environment name (e.g. opening)")
     p.add_argument("--kind", choices=("teleop", "kinesthetic"), required=True, help="demonstrator")
-    p.add_argument("--sigma", type=float, default=0.0, help="std of Gaussian action noise, rad/s (0, 0.01, 0.1)")
-    p.add_argument("--pairs", type=int, default=None, help="state-action pairs (default: the paper's size)")
-    p.add_argument("--seed", type=int, default=0, help="seed of participants, placements, goals and noise")
+    p.add_argument("--sigma", type=finite_float(0.0), default=0.0, help="std of Gaussian action noise, rad/s (0, 0.01, 0.1)")
+    p.add_argument("--pairs", type=count, default=None, help="state-action pairs (default: the paper's size)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of participants, placements, goals and noise")
     p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
     from ula.teleop import cli as teleop_cli
 
@@ -71,7 +80,6 @@ def _dispatch(args: argparse.Namespace) -> int:
 
     from ula import envs, pipeline
     from ula.config import load_preset, to_dict
-    from ula.errors import ConfigError
     from ula.evaluate import available_cores
     from ula.files import write_json_atomic
 
@@ -85,14 +93,14 @@ def _dispatch(args: argparse.Namespace) -> int:
         def split(value: str | None) -> tuple[str, ...] | None:
             return tuple(x.strip() for x in value.split(",") if x.strip()) if value else None
 
-        summary = reproduce(preset(args.preset, envs=split(args.envs), methods=split(args.methods),
-                                   seeds=args.seeds), args.out, jobs=args.jobs)
+        grid = preset(args.preset, envs=split(args.envs), methods=split(args.methods), seeds=args.seeds)
+        summary = reproduce(grid, writable_dir(args.out), jobs=args.jobs)
         return 1 if summary["failed"] or summary["blocked"] else 0
     envs.env_id(args.env)  # unknown env: one clear error before any work
     if args.command == "demos":
         return _demos(args)
     config = load_preset(args.preset, args.env, args.seed)
-    out: Path = args.out
+    out: Path = writable_dir(args.out)  # after every check of the settings: a refused run leaves nothing
     if args.command == "run":
         pipeline.run(config, out, preset=args.preset)
     elif args.command == "pretrain":
@@ -107,11 +115,8 @@ def _dispatch(args: argparse.Namespace) -> int:
             ecfg = dataclasses.replace(ecfg, placement_seed=args.placement_seed)
         if args.placements is not None:
             ecfg = dataclasses.replace(ecfg, n_placements=args.placements)
-        if args.workers is not None and args.workers < 1:
-            raise ConfigError(f"--workers must be >= 1, got {args.workers}")
         result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg,
                                            workers=args.workers or available_cores())
-        out.mkdir(parents=True, exist_ok=True)
         path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
         write_json_atomic(path, {"decoder": str(args.decoder), "preset": args.preset, "eval": to_dict(ecfg),
                                  **result})
@@ -124,6 +129,7 @@ def _demos(args: argparse.Namespace) -> int:
     from ula import data, demos, pipeline
 
     n = args.pairs if args.pairs is not None else demos.DEFAULT_PAIRS[args.kind]
+    writable_dir(args.out)
     dataset = demos.collect_demos(args.env, args.kind, n, seed=args.seed, sigma=args.sigma)
     path = dataset.save(args.out / "datasets" / demos.dataset_name(args.kind, args.sigma))
     cov = data.coverage(dataset, pipeline.coverage_edges(args.env))
@@ -133,11 +139,19 @@ def _demos(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ula`` console script."""
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help (status 0), or a usage error already printed as one line (status 2)
+        return int(exc.code or 0)
     try:
         return _dispatch(args)
     except UlaError as exc:
         print(f"ula: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the disk filled up, a directory went read-only: finished files are whole (atomic writes)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ula: error: {where}{exc.strerror or exc}; free space or fix permissions, then run again (finished "
+              "stages are kept)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("ula: interrupted; finished stages and the latest checkpoint are kept", file=sys.stderr)

@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import types
 import typing
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +22,10 @@ from ula.evaluate import EvalConfig, SelectConfig
 from ula.human import HumanConfig
 from ula.latent import LatentConfig
 from ula.pretrain import PretrainConfig, SACConfig
+from ula.settings import parse, settings
 
 
-@dataclass(frozen=True)
+@settings
 class RunConfig:
     """Everything ``ula run`` does, stage by stage."""
 
@@ -97,42 +97,9 @@ PRESETS: dict[str, typing.Callable[[], RunConfig]] = {"default": _default, "seri
                                                        "reproduce": _reproduce}
 
 
-def _coerce(value: Any, tp: Any, name: str) -> Any:
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        raise ConfigError(f"{name} must be an object of fields")
-    if origin is tuple:
-        if not isinstance(value, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
-            raise ConfigError(f"{name} must be a list of integers, got {value!r}")
-        return tuple(value)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in typing.get_args(tp):
-            return None
-        tp = next(a for a in typing.get_args(tp) if a is not type(None))
-    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    if tp in (int, str, bool) and type(value) is tp:
-        return value
-    raise ConfigError(f"{name} must be of type {getattr(tp, '__name__', tp)}, got {value!r}")
-
-
-def override(config: Any, changes: dict[str, Any], prefix: str = "") -> Any:
-    """A copy of a (nested) dataclass config with ``changes`` applied; validates names, types and values."""
-    if not isinstance(changes, dict):
-        raise ConfigError(f"{prefix or 'preset'} must be an object of fields, got {changes!r}")
-    hints = typing.get_type_hints(type(config))
-    fields = {f.name for f in dataclasses.fields(config)}
-    updates = {}
-    for key, value in changes.items():
-        name = f"{prefix}{key}"
-        if key not in fields:
-            raise ConfigError(f"unknown config field '{name}'; known: {', '.join(sorted(fields))}")
-        current = getattr(config, key)
-        if dataclasses.is_dataclass(current):
-            updates[key] = override(current, value, prefix=f"{name}.")
-        else:
-            updates[key] = _coerce(value, hints[key], name)
-    return dataclasses.replace(config, **updates)  # __post_init__ validates values
+def override(config: RunConfig, changes: dict[str, Any]) -> RunConfig:
+    """A copy of ``config`` with the (nested) fields of ``changes`` applied, checked as a preset file is."""
+    return parse(RunConfig, config, changes)
 
 
 def load_preset(preset: str, env: str, seed: int) -> RunConfig:
@@ -153,7 +120,10 @@ def load_preset(preset: str, env: str, seed: int) -> RunConfig:
         if base not in PRESETS:
             raise ConfigError(f"preset field 'base' must be one of {', '.join(PRESETS)}, got {base!r}")
         config = PRESETS[base]()
-    config = override(_scene_defaults(config, env), changes)
+    try:
+        config = override(_scene_defaults(config, env), changes)
+    except ConfigError as exc:
+        raise ConfigError(f"preset file {preset}: {exc}") from None
     return dataclasses.replace(
         config,
         pretrain=dataclasses.replace(config.pretrain, env=env, seed=seed),

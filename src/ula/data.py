@@ -26,8 +26,9 @@ import numpy as np
 
 import ula
 from ula import envs
-from ula.errors import ArtifactError, ConfigError
+from ula.errors import ArtifactError
 from ula.files import atomic_path
+from ula.settings import Positive, Seed, settings
 
 FORMAT = "ula-dataset"
 FORMAT_VERSION = 1
@@ -35,26 +36,20 @@ FORMAT_VERSION = 1
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-@dataclass(frozen=True)
+@settings
 class RolloutConfig:
     """How a dataset is collected from a policy."""
 
-    n_pairs: int = 14_000
+    n_pairs: Positive = 14_000
     """State-action pairs to collect (the paper's |D| for Ours is ~14k)."""
-    n_snapshots: int = 5
+    n_snapshots: Positive = 5
     """Roll out the last this-many pre-training snapshots (equal shares): one frozen policy collapses to one
     behaviour, the policy during training does not."""
     deterministic: bool = False
     """Take SAC's mean action instead of sampling (the ``default`` and ``reproduce`` presets do; sampling
     measured better with one pre-training seed and worse with another, docs/method.md "Dataset")."""
-    seed: int = 0
+    seed: Seed = 0
     """Seed of placements, initial states and action sampling."""
-
-    def __post_init__(self) -> None:
-        if self.n_pairs < 1:
-            raise ConfigError(f"rollout.n_pairs must be >= 1, got {self.n_pairs}")
-        if self.n_snapshots < 1:
-            raise ConfigError(f"rollout.n_snapshots must be >= 1, got {self.n_snapshots}")
 
 
 @dataclass
@@ -98,7 +93,11 @@ class Dataset:
             with h5py.File(path, "r") as f:
                 if f.attrs.get("format") != FORMAT:
                     raise ArtifactError(f"{path} is not a ula dataset (format attribute missing)")
-                return cls(
+                version = int(f.attrs.get("format_version", 0))
+                if not 1 <= version <= FORMAT_VERSION:
+                    raise ArtifactError(f"dataset file {path} has format version {version}; this ula reads "
+                                        f"1..{FORMAT_VERSION} (upgrade ula, or collect it again)")
+                dataset = cls(
                     observations=f["observations"][:],
                     actions=f["actions"][:],
                     next_observations=f["next_observations"][:],
@@ -109,6 +108,22 @@ class Dataset:
                 )
         except (OSError, KeyError, ValueError) as exc:
             raise ArtifactError(f"dataset file {path} is corrupt or unreadable ({exc})") from exc
+        dataset.check(path)
+        return dataset
+
+    def check(self, path: Path | str = "dataset") -> None:
+        """Refuse arrays of inconsistent shapes or with NaN/inf: they would train a decoder that commands nonsense."""
+        n, dims = len(self.actions), len(self.layout.names)
+        shapes = {"observations": (n, dims), "next_observations": (n, dims), "episode": (n,)}
+        if self.actions.ndim != 2 or self.actions.shape[1] != 7:
+            raise ArtifactError(f"dataset file {path}: /actions has shape {self.actions.shape}, not (N, 7)")
+        for name, shape in shapes.items():
+            if getattr(self, name).shape != shape:
+                raise ArtifactError(f"dataset file {path}: /{name} has shape {getattr(self, name).shape}, not "
+                                    f"{shape} (state layout of {dims} values)")
+        for name in ("observations", "actions", "next_observations"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ArtifactError(f"dataset file {path}: /{name} holds NaN or inf; collect the dataset again")
 
 
 def sac_policy(path: Path, deterministic: bool, seed: int = 0) -> Policy:

@@ -19,6 +19,10 @@ class EnvironmentSpecError(UlaError):
     """An environment name or scene description is unknown or malformed."""
 
 
+class RenderError(UlaError):
+    """A frame cannot be rendered here (no OpenGL backend that works on this machine)."""
+
+
 class TeleopError(UlaError):
     """A teleoperation session cannot start or go on (device, viewer, backend)."""
 

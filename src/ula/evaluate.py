@@ -6,39 +6,36 @@ import dataclasses
 import multiprocessing
 import os
 import signal
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import field
+from typing import Annotated, Any
 
 import numpy as np
 import torch
+from pydantic import Field
 from tqdm import tqdm
 
 from ula import envs
-from ula.errors import ConfigError
 from ula.human import HumanConfig, SimulatedHuman, run_episode
 from ula.latent import Decoder
+from ula.settings import Positive, Seed, settings
 
 # Placement seeds at and above this value are kept out of pre-training and rollouts.
 EVAL_SEED_BASE = 1_000_000
 
 
-@dataclass(frozen=True)
+@settings
 class EvalConfig:
     """Which episodes the simulated human drives."""
 
-    n_placements: int = 10
+    n_placements: Positive = 10
     """Object placements drawn from p(M) with ``placement_seed``."""
-    placement_seed: int = EVAL_SEED_BASE
+    placement_seed: Seed = EVAL_SEED_BASE
     """Seed of the placements (pre-training and rollouts use seeds below ``EVAL_SEED_BASE``)."""
     human: HumanConfig = field(default_factory=HumanConfig)
     """Simulated-human settings."""
 
-    def __post_init__(self) -> None:
-        if self.n_placements < 1:
-            raise ConfigError(f"eval.n_placements must be >= 1, got {self.n_placements}")
 
-
-@dataclass(frozen=True)
+@settings
 class SelectConfig:
     """Model selection: train several autoencoders (seeds) and keep the one the simulated human drives best.
 
@@ -46,19 +43,12 @@ class SelectConfig:
     drawn below ``EVAL_SEED_BASE``, so the evaluation placements stay unseen.
     """
 
-    candidates: int = 1
+    candidates: Positive = 1
     """Autoencoders per dataset; candidate i trains with seed ``latent.seed + 1000 * i`` (1: no selection)."""
-    n_placements: int = 3
+    n_placements: Positive = 3
     """Placements the candidates are scored on."""
-    placement_seed: int = 900_000
-    """Seed of those placements (below ``EVAL_SEED_BASE``)."""
-
-    def __post_init__(self) -> None:
-        if self.candidates < 1 or self.n_placements < 1:
-            raise ConfigError("select.candidates and select.n_placements must be >= 1")
-        if not 0 <= self.placement_seed < EVAL_SEED_BASE:
-            raise ConfigError(f"select.placement_seed must be in [0, {EVAL_SEED_BASE}) (evaluation placements "
-                              f"start there), got {self.placement_seed}")
+    placement_seed: Annotated[int, Field(ge=0, lt=EVAL_SEED_BASE)] = 900_000
+    """Seed of those placements (below ``EVAL_SEED_BASE``, where the evaluation placements start)."""
 
 
 def placements(env_name: str, n: int, seed: int) -> list[dict[str, float]]:

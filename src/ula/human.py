@@ -27,46 +27,47 @@ contains z = 0 (the released stick), with the simulator as the transition model 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import mujoco
 import numpy as np
 from mujoco import rollout
+from pydantic import Field
 
 from ula.envs import robot
 from ula.envs.base import PandaTaskEnv
 from ula.errors import ConfigError
 from ula.latent import Decoder
+from ula.settings import NonNegative, NonNegativeFloat, Positive, PositiveFloat, settings
 
 DETOUR_RETRY = 5e-3
 """Change of the observation (rad, m) after which a two-stroke search that found nothing is tried again."""
 
 
-@dataclass(frozen=True)
+@settings
 class HumanConfig:
     """Settings of the simulated human."""
 
-    grid: int = 11
+    grid: Annotated[int, Field(ge=3)] = 11
     """Candidate values per latent dimension (odd, so z = 0 is one of them)."""
-    horizon: int = 8
+    horizon: Positive = 8
     """Control steps each candidate is held for in the look-ahead (0.8 s at 10 Hz)."""
-    robot_weight: float = 0.1
+    robot_weight: NonNegativeFloat = 0.1
     """Weight of the squared end-effector-to-object distance in J."""
-    tolerance: float = 1e-5
+    tolerance: NonNegativeFloat = 1e-5
     """Least decrease of J (m^2) worth pushing the stick for; otherwise z = 0."""
-    replan_every: int = 2
+    replan_every: Positive = 2
     """Control steps between decisions; z is held in between (0.2 s, a person's reaction time)."""
-    threads: int = 2
+    threads: Positive = 2
     """Threads of ``mujoco.rollout``."""
-    rest_tolerance: float = 1e-6
+    rest_tolerance: NonNegativeFloat = 1e-6
     """Largest change of the state (rad, m) that counts as "nothing moved" after releasing the stick."""
-    detour: int = 0
+    detour: NonNegative = 0
     """Control steps of each stroke of the two-stroke plans weighed when no held z lowers J (0: greedy only; a
     multiple of ``replan_every``)."""
-    detour_gain: float = 0.005
+    detour_gain: PositiveFloat = 0.005
     """Least decrease of the object error (m, the state error's units) a two-stroke plan must bring."""
-    max_candidates: int | None = None
+    max_candidates: Annotated[int, Field(ge=3)] | None = None
     """Cap on the number of candidates grid^d per decision (None: no cap): the grid shrinks to the largest odd
     size within it, e.g. 25 keeps 11 values for a 1-D latent and 5 x 5 for a 2-D one. The look-ahead's cost is
     proportional to the candidates."""
@@ -81,19 +82,11 @@ class HumanConfig:
         return g
 
     def __post_init__(self) -> None:
-        if self.grid < 3 or self.grid % 2 == 0:
-            raise ConfigError(f"human.grid must be odd and >= 3 (z = 0 must be a choice), got {self.grid}")
-        if self.horizon < 1:
-            raise ConfigError(f"human.horizon must be >= 1, got {self.horizon}")
-        if self.replan_every < 1:
-            raise ConfigError(f"human.replan_every must be >= 1, got {self.replan_every}")
-        if self.detour < 0 or self.detour % self.replan_every:
-            raise ConfigError(f"human.detour must be >= 0 and a multiple of human.replan_every "
-                              f"({self.replan_every}), got {self.detour}")
-        if not self.detour_gain > 0:
-            raise ConfigError(f"human.detour_gain must be > 0, got {self.detour_gain}")
-        if self.max_candidates is not None and self.max_candidates < 3:
-            raise ConfigError(f"human.max_candidates must be >= 3, got {self.max_candidates}")
+        if self.grid % 2 == 0:
+            raise ConfigError(f"human.grid must be odd (z = 0 must be a choice), got {self.grid}")
+        if self.detour % self.replan_every:
+            raise ConfigError(f"human.detour must be a multiple of human.replan_every ({self.replan_every}), "
+                              f"got {self.detour}")
 
 
 def latent_grid(grid: int, latent_dim: int) -> np.ndarray:

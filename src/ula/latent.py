@@ -9,12 +9,13 @@ an environment with another id or layout.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import torch
+from pydantic import Field
 from torch import nn
 
 import ula
@@ -22,41 +23,34 @@ from ula.data import Dataset
 from ula.envs import StateLayout, robot
 from ula.errors import ArtifactError, ConfigError
 from ula.files import atomic_path
+from ula.settings import NonNegativeFloat, Positive, PositiveFloat, Seed, settings
 
 FORMAT = "ula-decoder"
 FORMAT_VERSION = 1
+_META_ARRAYS = ("qd_limit", "s_mean", "s_std", "a_mean", "a_std", "z_center", "z_half_range", "deadband")
+"""Numbers of a decoder file's metadata that commands are computed from (all must be finite)."""
 
 
-@dataclass(frozen=True)
+@settings
 class LatentConfig:
     """Autoencoder settings."""
 
-    latent_dim: int = 1
-    """Size of z (the joystick's degrees of freedom)."""
-    hidden: tuple[int, ...] = (64, 64)
+    latent_dim: Annotated[int, Field(ge=1, le=2)] = 1
+    """Size of z (the joystick's degrees of freedom: 1 or 2)."""
+    hidden: tuple[Positive, ...] = (64, 64)
     """Hidden layer sizes of encoder and decoder."""
-    epochs: int = 300
+    epochs: Positive = 300
     """Passes over the dataset."""
-    batch_size: int = 256
+    batch_size: Positive = 256
     """Minibatch size."""
-    learning_rate: float = 3e-3
+    learning_rate: PositiveFloat = 3e-3
     """Adam learning rate (halved every ``epochs // 3`` epochs)."""
-    state_noise: float = 0.01
+    state_noise: NonNegativeFloat = 0.01
     """Std of Gaussian noise added to normalised states during training (robustness to unseen states)."""
-    deadband: float = 0.1
+    deadband: Annotated[float, Field(ge=0, lt=1)] = 0.1
     """|z| at or below this commands zero velocity: releasing the stick stops the arm."""
-    seed: int = 0
+    seed: Seed = 0
     """Seed of initialisation and batching."""
-
-    def __post_init__(self) -> None:
-        if self.latent_dim not in (1, 2):
-            raise ConfigError(f"latent.latent_dim must be 1 or 2 (a joystick), got {self.latent_dim}")
-        if self.epochs < 1 or self.batch_size < 1:
-            raise ConfigError("latent.epochs and latent.batch_size must be >= 1")
-        if not 0 <= self.deadband < 1:
-            raise ConfigError(f"latent.deadband must be in [0, 1), got {self.deadband}")
-        if not self.learning_rate > 0:
-            raise ConfigError(f"latent.learning_rate must be > 0, got {self.learning_rate}")
 
 
 def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
@@ -157,6 +151,9 @@ class Decoder:
             meta = blob["meta"]
             if meta.get("format") != FORMAT:
                 raise ArtifactError(f"{path} is not a ula decoder")
+            if not 1 <= int(meta.get("format_version", 0)) <= FORMAT_VERSION:
+                raise ArtifactError(f"decoder file {path} has format version {meta.get('format_version')}; this ula "
+                                    f"reads 1..{FORMAT_VERSION} (upgrade ula, or retrain it with `ula train`)")
             net = _DecoderNet(len(meta["layout"]["names"]), len(meta["a_mean"]), int(meta["latent_dim"]),
                               tuple(meta["hidden"]))
             net.load_state_dict(blob["state_dict"])
@@ -165,6 +162,11 @@ class Decoder:
         except Exception as exc:  # torch / pickle raise many types for a damaged file
             raise ArtifactError(f"decoder file {path} is corrupt ({type(exc).__name__}); retrain it with "
                                 "`ula train`") from exc
+        numbers = [np.asarray(meta.get(k, 0.0), dtype=float) for k in _META_ARRAYS] + [
+            v.numpy() for v in blob["state_dict"].values()]
+        if not all(np.all(np.isfinite(x)) for x in numbers):
+            raise ArtifactError(f"decoder file {path} holds NaN or inf weights or normalisation; retrain it with "
+                                "`ula train`")
         decoder = cls(net, meta)
         if env_id is not None:
             decoder.check_env(env_id, layout or decoder.layout)

@@ -3,53 +3,63 @@
 Layout of a pre-training directory::
 
     pretrain/
-      checkpoint/model.zip, replay.pkl, state.npz, progress.json   latest resumable state
+      checkpoint/model.zip, replay.pkl, state.pkl, progress.json   latest resumable state
       checkpoint.next/, checkpoint.old/                            only while a checkpoint is being swapped in
       snapshots/policy_<steps>.pt                                   policies kept for rollouts
       tb/                                                           TensorBoard logs
       policy.pt                                                     final policy
+
+A checkpoint holds everything the rest of the run depends on: SAC (networks, optimisers, counters), its replay
+buffer, the envs mid-episode (physics, time limits, the shared kNN buffer of the intrinsic reward) and every
+random generator (Python, numpy, torch, the action space). It is written between two SAC iterations, after
+the update that follows its step, so a run killed anywhere and resumed from it makes the same updates on the
+same data as one that was never stopped.
 """
 
 from __future__ import annotations
 
 import json
+import pickle
+import random
 import shutil
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import gymnasium as gym
 import numpy as np
+from pydantic import Field
 from tqdm import tqdm
 
 from ula import envs
 from ula.errors import ArtifactError, ConfigError
 from ula.files import atomic_path, write_text_atomic
 from ula.reward import IntrinsicReward, RewardConfig
+from ula.settings import NonNegative, Positive, PositiveFloat, Seed, settings
 
 
-@dataclass(frozen=True)
+@settings
 class SACConfig:
     """Soft Actor-Critic settings (stable-baselines3)."""
 
-    hidden: tuple[int, ...] = (128, 128)
+    hidden: tuple[Positive, ...] = (128, 128)
     """Hidden layer sizes of actor and critics."""
-    learning_rate: float = 3e-4
+    learning_rate: PositiveFloat = 3e-4
     """Adam learning rate."""
-    batch_size: int = 256
+    batch_size: Positive = 256
     """Minibatch size."""
-    buffer_size: int = 100_000
+    buffer_size: Positive = 100_000
     """Replay buffer capacity (transitions); ~11 MB per 100k in checkpoints."""
-    learning_starts: int = 1_000
+    learning_starts: NonNegative = 1_000
     """Random-action steps before the first update."""
-    train_freq: int = 1
+    train_freq: Positive = 1
     """Steps of the vectorised env (``n_envs`` environment steps each) between updates."""
-    gradient_steps: int = 1
+    gradient_steps: Positive = 1
     """Gradient steps per update. Updates per environment step: ``gradient_steps / (train_freq * n_envs)``."""
-    gamma: float = 0.95
+    gamma: Annotated[float, Field(gt=0, lt=1)] = 0.95
     """Discount; short horizons suit a reward that changes as the buffer fills."""
-    n_steps: int = 1
+    n_steps: Positive = 1
     """Steps of the n-step return in the critic's target (1: plain one-step TD; the ``default`` preset uses 3)."""
     ent_coef: str = "auto"
     """Entropy coefficient ('auto', 'auto_0.1' or a number as text)."""
@@ -59,31 +69,22 @@ class SACConfig:
     """Actor and critic Adam as torch's fused CPU kernel: the same update in fewer operations (~10 % more
     SAC steps/s, ``benchmarks/bench_sac.py``), rounded differently, so a run differs from one without it."""
 
-    def __post_init__(self) -> None:
-        for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps", "n_steps"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"sac.{name} must be >= 1, got {getattr(self, name)}")
-        if not 0 < self.gamma < 1:
-            raise ConfigError(f"sac.gamma must be in (0, 1), got {self.gamma}")
-        if not self.learning_rate > 0:
-            raise ConfigError(f"sac.learning_rate must be > 0, got {self.learning_rate}")
 
-
-@dataclass(frozen=True)
+@settings
 class PretrainConfig:
     """Pre-training settings."""
 
     env: str = "opening"
     """Task name."""
-    total_steps: int = 40_000
+    total_steps: Positive = 40_000
     """Environment steps (10 Hz decisions)."""
-    seed: int = 0
+    seed: Seed = 0
     """Seed of SAC, the environment and placements."""
-    n_envs: int = 1
+    n_envs: Positive = 1
     """Environments stepped side by side (one process), sharing one intrinsic-reward buffer. Each SAC update
     then comes after ``n_envs`` environment steps: fewer updates per step of experience, which makes
     pre-training cheaper where an update costs far more than an environment step (docs/method.md)."""
-    checkpoint_every: int = 5_000
+    checkpoint_every: Positive = 5_000
     """Steps between resumable checkpoints (also kept as rollout snapshots)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     """Intrinsic reward settings."""
@@ -91,7 +92,7 @@ class PretrainConfig:
     """SAC settings."""
     progress: bool = True
     """Show a progress bar with the reward terms."""
-    torch_threads: int = 1
+    torch_threads: Positive = 1
     """Torch intra-op threads. Networks this small train fastest on one thread, and far slower (measured
     ~60x on 2 busy cores) when threads contend with other processes."""
     seed_dataset: str | None = None
@@ -99,18 +100,31 @@ class PretrainConfig:
     before training ("Ours + Teleop"), scored by the intrinsic reward in order; None: no seeding."""
 
     def __post_init__(self) -> None:
-        if self.total_steps < 1:
-            raise ConfigError(f"pretrain.total_steps must be >= 1, got {self.total_steps}")
-        if self.checkpoint_every < 1:
-            raise ConfigError(f"pretrain.checkpoint_every must be >= 1, got {self.checkpoint_every}")
-        if self.n_envs < 1:
-            raise ConfigError(f"pretrain.n_envs must be >= 1, got {self.n_envs}")
         if self.checkpoint_every % self.n_envs:
             raise ConfigError(f"pretrain.checkpoint_every ({self.checkpoint_every}) must be a multiple of "
                               f"pretrain.n_envs ({self.n_envs})")
         if self.seed_dataset is not None and self.n_envs != 1:
             raise ConfigError("pretrain.seed_dataset needs pretrain.n_envs = 1 (the replay buffer is filled one "
                               f"transition at a time), got n_envs = {self.n_envs}")
+
+
+RESUMABLE_CHANGES = ("total_steps", "progress", "torch_threads")
+"""Pre-training settings a resumed run may change: a longer budget continues the same run, and the other two do
+not touch what is learned."""
+
+
+def _changed_settings(saved: dict[str, Any], now: dict[str, Any], prefix: str = "") -> list[str]:
+    """Dotted names of the settings that differ between a checkpoint's config and this run's, except
+    :data:`RESUMABLE_CHANGES` (a field missing from an older checkpoint counts as unchanged)."""
+    changed = []
+    for key, value in now.items():
+        if not prefix and key in RESUMABLE_CHANGES or key not in saved:
+            continue
+        if isinstance(value, dict) and isinstance(saved[key], dict):
+            changed += _changed_settings(saved[key], value, f"{prefix}{key}.")
+        elif saved[key] != value:
+            changed.append(f"{prefix}{key}: {saved[key]!r} -> {value!r}")
+    return changed
 
 
 class IntrinsicRewardWrapper(gym.Wrapper):
@@ -168,6 +182,12 @@ class _Progress:
             def _on_step(self) -> bool:
                 return outer.on_step(self)
 
+            def _on_rollout_start(self) -> None:
+                # The update that follows the checkpoint step is done: the state is the one to resume from.
+                if outer.pending:
+                    outer.pending = False
+                    run.save_checkpoint(self.model)
+
             def _on_training_end(self) -> None:
                 if outer.bar is not None:
                     outer.bar.close()
@@ -178,6 +198,7 @@ class _Progress:
         self.terms = {"entropy": 0.0, "distance": 0.0}
         self.episode_objects: list[float] = []
         self.episode_moved: list[float] = []
+        self.pending = False
 
     def on_step(self, cb) -> bool:
         run = self.run
@@ -210,8 +231,10 @@ class _Progress:
                 self.bar.set_postfix(entropy=f"{self.terms['entropy']:.2f}", dist=f"{self.terms['distance']:.3f}",
                                      alpha=f"{ent:.3f}")
         # checkpoint_every is a multiple of n_envs (PretrainConfig checks), so the step count meets it exactly.
+        # The snapshot is the policy that acted up to this step; the checkpoint follows after the next update.
         if cb.model.num_timesteps % run.config.checkpoint_every == 0:
-            run.save_checkpoint(cb.model)
+            run.save_snapshot(cb.model)
+            self.pending = True
         return True
 
 
@@ -263,22 +286,31 @@ class Pretrainer:
             verbose=0,
         )
 
+    def save_snapshot(self, model) -> None:
+        """Keep the current policy for the rollouts, as ``snapshots/policy_<steps>.pt``."""
+        with atomic_path(self.snapshots / f"policy_{int(model.num_timesteps):08d}.pt") as tmp:
+            model.policy.save(tmp)
+
     def save_checkpoint(self, model) -> None:
         """Write the resumable state so that a kill at any moment leaves one whole checkpoint.
 
         The files go to ``checkpoint.next/``, ``progress.json`` last; then :meth:`_settle` swaps that folder in
         for ``checkpoint/``. Until the swap the previous checkpoint stays whole.
         """
+        import torch
+
         nxt = self.ckpt_next
         shutil.rmtree(nxt, ignore_errors=True)  # a half-written one from a killed run
         nxt.mkdir(parents=True)
         steps = int(model.num_timesteps)
         model.save(nxt / "model.zip")
         model.save_replay_buffer(nxt / "replay.pkl")
-        reward_state = self.reward_fn.state_dict()
-        np.savez(nxt / "state.npz", buffer=reward_state["buffer"], count=reward_state["count"])
-        with atomic_path(self.snapshots / f"policy_{steps:08d}.pt") as tmp:
-            model.policy.save(tmp)
+        state = {"envs": self.env.envs, "last_obs": model._last_obs, "last_original_obs": model._last_original_obs,
+                 "episode_num": model._episode_num,
+                 "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+                         "action_space": model.action_space.np_random.bit_generator.state}}
+        with atomic_path(nxt / "state.pkl") as tmp:
+            tmp.write_bytes(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
         write_text_atomic(nxt / "progress.json",
                           json.dumps({"steps": steps, "config": asdict(self.config)}, indent=2, default=str))
         self._settle()
@@ -300,6 +332,7 @@ class Pretrainer:
             shutil.rmtree(aside, ignore_errors=True)
 
     def _resume(self):
+        import torch
         from stable_baselines3 import SAC
 
         self._settle()
@@ -308,26 +341,43 @@ class Pretrainer:
             return None
         try:
             saved = json.loads(progress.read_text())
+            made_with, steps = dict(saved["config"]), int(saved["steps"])
+        except Exception as exc:  # a damaged progress file
+            raise ArtifactError(f"checkpoint in {self.ckpt} is corrupt ({type(exc).__name__}: {exc}); delete the "
+                                "folder to start over") from exc
+        if made_with.get("env") != self.config.env:
+            raise ArtifactError(f"checkpoint in {self.ckpt} is for env '{made_with.get('env')}', not "
+                                f"'{self.config.env}'; use another --out")
+        changed = _changed_settings(made_with, json.loads(json.dumps(asdict(self.config), default=str)))
+        if changed:
+            raise ArtifactError(f"checkpoint in {self.ckpt} was made with other settings ({', '.join(changed)}); "
+                                "resuming would mix them in one run: use another --out, or the settings it was made "
+                                "with")
+        try:
             with warnings.catch_warnings():
                 # The saved model names its n-step buffer class, so SB3 warns that ``n_steps`` is ignored; the
                 # buffer class and its kwargs (n_steps, gamma) come back from the file all the same.
                 warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored", category=UserWarning)
                 model = SAC.load(self.ckpt / "model.zip", env=self.env, device="cpu")
             model.load_replay_buffer(self.ckpt / "replay.pkl")
-            state = np.load(self.ckpt / "state.npz")
-            self.reward_fn.load_state_dict({"buffer": state["buffer"], "count": int(state["count"])})
+            state = pickle.loads((self.ckpt / "state.pkl").read_bytes())
+            self.env.envs[:] = state["envs"]
+            model._last_obs, model._last_original_obs = state["last_obs"], state["last_original_obs"]
+            model._episode_num = state["episode_num"]
+            self.reward_fn = self.env.get_attr("reward_fn", [0])[0]
+            rng = state["rng"]
         except Exception as exc:  # SB3, pickle, numpy and json raise many types for a damaged checkpoint
             raise ArtifactError(
                 f"checkpoint in {self.ckpt} is corrupt ({type(exc).__name__}: {exc}); delete the folder to start over"
             ) from exc
-        if saved["config"]["env"] != self.config.env:
-            raise ArtifactError(f"checkpoint in {self.ckpt} is for env '{saved['config']['env']}', not "
-                                f"'{self.config.env}'; use another --out")
-        saved_envs = saved["config"].get("n_envs", 1)
-        if saved_envs != self.config.n_envs:
-            raise ArtifactError(f"checkpoint in {self.ckpt} was made with n_envs = {saved_envs}, not "
-                                f"{self.config.n_envs}; its replay buffer cannot be resumed with another count")
-        model.set_random_seed(self.config.seed + int(saved["steps"]))
+        if model.num_timesteps != steps:
+            raise ArtifactError(f"checkpoint in {self.ckpt} is corrupt (progress.json says {steps} steps, the model "
+                                f"{model.num_timesteps}); delete the folder to start over")
+        # Last, so that nothing done while loading draws from them.
+        random.setstate(rng["python"])
+        np.random.set_state(rng["numpy"])
+        torch.set_rng_state(rng["torch"])
+        model.action_space.np_random.bit_generator.state = rng["action_space"]
         return model
 
     def seed_replay(self, model, path: Path) -> int:
@@ -377,6 +427,7 @@ class Pretrainer:
         if remaining > 0:
             cb = _Progress(self)
             model.learn(remaining, callback=cb.callback, reset_num_timesteps=False, tb_log_name="sac")
+            self.save_snapshot(model)  # the final policy, after its last update
             self.save_checkpoint(model)
             self.episode_objects = cb.episode_objects
         with atomic_path(final) as tmp:

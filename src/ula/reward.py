@@ -19,35 +19,30 @@ The choices the paper leaves open (docs/method.md) are fields of :class:`RewardC
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from ula.errors import ConfigError
+from ula.settings import NonNegativeFloat, Positive, PositiveFloat, settings
 
 
-@dataclass(frozen=True)
+@settings
 class RewardConfig:
     """Settings of the intrinsic reward."""
 
-    k: int = 5
+    k: Positive = 5
     """Neighbour rank (kth) or count (mean)."""
-    mode: str = "kth"
+    mode: Literal["kth", "mean"] = "kth"
     """'kth': distance to the k-th neighbour; 'mean': mean distance to the k nearest."""
-    log_eps: float = 1e-3
+    log_eps: PositiveFloat = 1e-3
     """c in log(c + d); must be > 0 so log(0) cannot happen."""
-    buffer_size: int = 10_000
+    buffer_size: Positive = 10_000
     """Number of recent object states searched for neighbours."""
-    distance_weight: float = 1.0
+    distance_weight: NonNegativeFloat = 1.0
     """Weight of the end-effector-to-object distance term."""
 
     def __post_init__(self) -> None:
-        if self.mode not in ("kth", "mean"):
-            raise ConfigError(f"reward.mode must be 'kth' or 'mean', got '{self.mode}'")
-        if self.k < 1:
-            raise ConfigError(f"reward.k must be >= 1, got {self.k}")
-        if not self.log_eps > 0:
-            raise ConfigError(f"reward.log_eps must be > 0 (log(0) guard), got {self.log_eps}")
         if self.buffer_size < self.k:
             raise ConfigError(f"reward.buffer_size must be >= reward.k, got {self.buffer_size}")
 

@@ -7,6 +7,8 @@ The reward returned by :meth:`step` is always 0; pre-training adds the intrinsic
 
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -16,6 +18,7 @@ import mujoco
 import numpy as np
 
 from ula.envs import robot
+from ula.errors import RenderError
 
 
 @dataclass(frozen=True)
@@ -240,7 +243,13 @@ class PandaTaskEnv(gym.Env):
         return state
 
     def render(self):
+        """An RGB frame of the overview camera. MuJoCo fixes its OpenGL backend when it is imported, from
+        ``MUJOCO_GL``; ula leaves that variable to the user, and says so where the default cannot work."""
         if self._renderer is None:
+            if (sys.platform.startswith("linux") and "MUJOCO_GL" not in os.environ
+                    and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))):
+                raise RenderError("rendering without a display needs an offscreen OpenGL backend: start Python "
+                                  "with MUJOCO_GL=egl (or osmesa) set")
             self._renderer = mujoco.Renderer(self.model, 360, 480)
         self._renderer.update_scene(self.data, camera="overview")
         return self._renderer.render()

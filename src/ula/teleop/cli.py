@@ -10,8 +10,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any
+
+from ula.arguments import finite_float, int_in, seed
 
 
 def add_parsers(sub: Any) -> None:
@@ -25,16 +28,16 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--device", choices=("gamepad", "keyboard"), default="gamepad", help="input device")
     p.add_argument("--viewer", choices=("auto", "native", "web", "none"), default="auto",
                    help="auto: native with a display, web (http://localhost:PORT/) without")
-    p.add_argument("--port", type=int, default=0, help="web view port (0: first free from 8080)")
-    p.add_argument("--rate", type=float, default=10.0, help="decision rate, Hz")
-    p.add_argument("--duration", type=float, default=None, help="end after this many seconds")
-    p.add_argument("--deadband", type=float, default=0.1, help="stick deadband (radius, 0..1)")
-    p.add_argument("--scale", type=float, default=1.0, help="stick gain")
-    p.add_argument("--max-joint-speed", type=float, default=1.0, help="joint speed cap, rad/s")
-    p.add_argument("--gamepad-index", type=int, default=0, help="which joystick (SDL index)")
+    p.add_argument("--port", type=int_in(0, 65535), default=0, help="web view port (0: first free from 8080)")
+    p.add_argument("--rate", type=finite_float(0.0, above=True), default=10.0, help="decision rate, Hz")
+    p.add_argument("--duration", type=finite_float(0.0, above=True), default=None, help="end after this many seconds")
+    p.add_argument("--deadband", type=finite_float(0.0, 1.0, below=True), default=0.1, help="stick deadband (radius, 0..1)")
+    p.add_argument("--scale", type=finite_float(0.0, above=True), default=1.0, help="stick gain")
+    p.add_argument("--max-joint-speed", type=finite_float(0.0, above=True), default=1.0, help="joint speed cap, rad/s")
+    p.add_argument("--gamepad-index", type=int_in(0), default=0, help="which joystick (SDL index)")
     p.add_argument("--reset", action="append", default=[], metavar="KEY=VALUE",
                    help="env reset option, number values (e.g. opening=0.12)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the scene")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the scene")
     p.add_argument("--log-dir", type=Path, default=Path("runs/teleop"), help="folder of session logs")
     p.add_argument("--no-log", action="store_true", help="do not write a session log")
 
@@ -68,8 +71,8 @@ def dispatch(args: argparse.Namespace) -> int:
             options[key] = float(value)
         except ValueError:
             sep = ""
-        if not sep or not key:
-            raise ConfigError(f"--reset takes KEY=NUMBER (e.g. opening=0.12), got '{item}'")
+        if not sep or not key or not math.isfinite(options.get(key, 0.0)):
+            raise ConfigError(f"--reset takes KEY=NUMBER, a finite number (e.g. opening=0.12), got '{item}'")
     loop = TeleopConfig(control_hz=args.rate, inner_hz=max(50.0, args.rate), duration_s=args.duration,
                         safety=SafetyConfig(max_joint_speed=args.max_joint_speed))
     config = SessionConfig(env=args.env, mode=args.mode, decoders=tuple(args.decoder), device=args.device,

@@ -16,11 +16,12 @@ import enum
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Self
+from typing import Annotated, Self
 
 import numpy as np
+from pydantic import Field
 
-from ula.errors import ConfigError
+from ula.settings import PositiveFloat, settings
 
 
 class Action(str, enum.Enum):
@@ -38,27 +39,21 @@ class Action(str, enum.Enum):
     """Latching stop: the arm holds still until stop is pressed again (and the stick is released)."""
 
 
-@dataclass(frozen=True)
+@settings
 class StickConfig:
     """Deadband and scaling applied to the raw stick, the same for every device."""
 
-    deadband: float = 0.1
+    deadband: Annotated[float, Field(ge=0, lt=1)] = 0.1
     """Radial deadband: ||raw|| at or below this reads as exactly zero (stick released)."""
     rescale: bool = False
     """Stretch the range outside the deadband back to [0, 1] (otherwise u equals raw outside the deadband,
     which is what the decoders and the simulated human were built with)."""
-    scale: float = 1.0
+    scale: PositiveFloat = 1.0
     """Gain multiplied onto u after the deadband; the result is clipped to [-1, 1]."""
     invert_x: bool = False
     """Flip the horizontal axis."""
     invert_y: bool = False
     """Flip the vertical axis."""
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.deadband < 1.0:
-            raise ConfigError(f"stick deadband must be in [0, 1), got {self.deadband}")
-        if not (np.isfinite(self.scale) and self.scale > 0):
-            raise ConfigError(f"stick scale must be a positive number, got {self.scale}")
 
 
 def apply_stick(raw: np.ndarray, config: StickConfig) -> np.ndarray:

@@ -18,37 +18,32 @@ joint rests at its limit. The safety layer still checks the result.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ula.envs import robot
 from ula.errors import ConfigError
+from ula.settings import NonNegativeFloat, PositiveFloat, settings
 from ula.teleop.backend import RobotState
 from ula.teleop.mappings import Mapping
 
 EE_MODES = ("linear-xy", "linear-z", "angular")
 
 
-@dataclass(frozen=True)
+@settings
 class EEConfig:
     """End-effector velocity control settings."""
 
-    linear_speed: float = 0.1
+    linear_speed: PositiveFloat = 0.1
     """Hand speed at full stick, m/s."""
-    angular_speed: float = 0.5
+    angular_speed: PositiveFloat = 0.5
     """Hand rotation rate at full stick, rad/s."""
-    damping: float = 0.05
+    damping: NonNegativeFloat = 0.05
     """Damping lambda of the pseudo-inverse J^T (J J^T + lambda^2 I)^-1 (m; trades accuracy near
     singularities for bounded joint speeds)."""
-    limit_margin: float = 0.05
+    limit_margin: NonNegativeFloat = 0.05
     """Joints this close to a limit (rad) and moving toward it are locked."""
-    dt: float = 0.1
+    dt: PositiveFloat = 0.1
     """Look-ahead for the joint-limit check, s (one control period)."""
-
-    def __post_init__(self) -> None:
-        if not (self.linear_speed > 0 and self.angular_speed > 0 and self.damping >= 0 and self.dt > 0):
-            raise ConfigError("end-effector speeds and dt must be > 0 and damping >= 0")
 
 
 def stick_to_twist(u: np.ndarray, mode: str, config: EEConfig) -> np.ndarray:

@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import Any
 
 import numpy as np
 
 from ula.errors import DeviceError
+from ula.settings import NonNegative, settings
 from ula.teleop.devices import Action, InputDevice, InputSample, StickConfig, apply_stick
 
 
@@ -59,27 +60,27 @@ def import_pygame(headless_ok: bool) -> Any:
     return pygame
 
 
-@dataclass(frozen=True)
+@settings
 class GamepadConfig:
     """Which gamepad, and which of its controls does what (defaults: Logitech F310, XInput, Linux)."""
 
-    index: int = 0
+    index: NonNegative = 0
     """Joystick to use when several are plugged in (SDL device index)."""
     name_contains: str = ""
     """If set, use the first joystick whose name contains this text (case-insensitive) instead of ``index``."""
-    axis_x: int = 0
+    axis_x: NonNegative = 0
     """Axis read as u[0] (right +)."""
-    axis_y: int = 1
+    axis_y: NonNegative = 1
     """Axis read as u[1]; SDL reports down as +, the device flips it so that up is +."""
-    button_gripper: int = 0
+    button_gripper: NonNegative = 0
     """A: open / close the gripper."""
-    button_stop: int = 1
+    button_stop: NonNegative = 1
     """B: latching stop."""
-    button_toggle: int = 5
+    button_toggle: NonNegative = 5
     """RB: next latent space / end-effector mode."""
-    button_reset: int = 6
+    button_reset: NonNegative = 6
     """BACK: reset the scene."""
-    button_quit: int = 7
+    button_quit: NonNegative = 7
     """START: end the session."""
     stick: StickConfig = field(default_factory=StickConfig)
     """Deadband and scaling of the stick."""
@@ -150,7 +151,7 @@ class GamepadDevice(InputDevice):
         self._joy = None
 
 
-@dataclass(frozen=True)
+@settings
 class KeyboardConfig:
     """Keyboard fallback settings."""
 

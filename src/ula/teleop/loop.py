@@ -22,6 +22,7 @@ import numpy as np
 
 from ula.envs import robot
 from ula.errors import ConfigError
+from ula.settings import Positive, PositiveFloat, settings
 from ula.teleop.backend import RobotBackend
 from ula.teleop.devices import Action, InputDevice
 from ula.teleop.mappings import Mapping
@@ -30,18 +31,18 @@ from ula.teleop.session_log import SessionLog
 from ula.teleop.viewers import Overlay, Viewer
 
 
-@dataclass(frozen=True)
+@settings
 class TeleopConfig:
     """Settings of the control loop."""
 
-    control_hz: float = 10.0
+    control_hz: PositiveFloat = 10.0
     """Decision rate: device read, mapping (decoder), Hz. Decoders are trained at the env's 10 Hz."""
-    inner_hz: float = 50.0
+    inner_hz: PositiveFloat = 50.0
     """Rate of stop/disconnect checks, safety-filtered commands, robot time steps and viewer frames, Hz
     (rounded to a whole multiple of ``control_hz``)."""
-    duration_s: float | None = None
+    duration_s: PositiveFloat | None = None
     """End the session after this long, s (None: until quit)."""
-    max_steps: int | None = None
+    max_steps: Positive | None = None
     """End the session after this many decisions (None: no limit)."""
     realtime: bool = True
     """Pace the loop to the wall clock; False runs as fast as it can (replays, batch checks)."""
@@ -49,9 +50,8 @@ class TeleopConfig:
     """Limits of the safety layer and the watchdog timeout."""
 
     def __post_init__(self) -> None:
-        if not (self.control_hz > 0 and self.inner_hz >= self.control_hz):
-            raise ConfigError(f"need control_hz > 0 and inner_hz >= control_hz, got {self.control_hz}, "
-                              f"{self.inner_hz}")
+        if self.inner_hz < self.control_hz:
+            raise ConfigError(f"need inner_hz >= control_hz, got {self.inner_hz} < {self.control_hz}")
 
     @property
     def period(self) -> float:

@@ -26,43 +26,37 @@ been seen released (so a pad plugged back in with the stick pushed does not jerk
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field
 
 from ula.envs import robot
 from ula.errors import ConfigError
+from ula.settings import NonNegativeFloat, PositiveFloat, settings
 from ula.teleop.devices import InputSample
 
 
-@dataclass(frozen=True)
+@settings
 class SafetyConfig:
     """Limits of the safety layer (Panda figures from ``ula.envs.robot``)."""
 
-    max_joint_speed: float = 1.0
+    max_joint_speed: PositiveFloat = 1.0
     """Per-joint speed cap, rad/s (each joint also stays under its ``QD_MAX``)."""
-    accel_scale: float = 1.0
+    accel_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     """Fraction of the Panda's acceleration limits ``QDD_MAX`` (rad/s^2) allowed between commands."""
-    position_margin: float = 0.05
+    position_margin: NonNegativeFloat = 0.05
     """Distance to a joint limit inside which motion toward the limit slows down linearly, rad."""
     workspace_min: tuple[float, float, float] = (0.15, -0.6, 0.03)
     """Lower corner of the end-effector box, m (robot base frame; the table top is z = 0)."""
     workspace_max: tuple[float, float, float] = (0.9, 0.6, 0.8)
     """Upper corner of the end-effector box, m."""
-    watchdog_timeout_s: float = 0.25
+    watchdog_timeout_s: PositiveFloat = 0.25
     """Input older than this stops the arm, s (2.5 control periods at 10 Hz)."""
 
     def __post_init__(self) -> None:
-        if not 0 < self.max_joint_speed:
-            raise ConfigError(f"safety.max_joint_speed must be > 0, got {self.max_joint_speed}")
-        if not 0 < self.accel_scale <= 1:
-            raise ConfigError(f"safety.accel_scale must be in (0, 1], got {self.accel_scale}")
-        if self.position_margin < 0:
-            raise ConfigError("safety.position_margin must be >= 0")
         if not np.all(np.less(self.workspace_min, self.workspace_max)):
             raise ConfigError(f"safety workspace box is empty: {self.workspace_min} .. {self.workspace_max}")
-        if not self.watchdog_timeout_s > 0:
-            raise ConfigError("safety.watchdog_timeout_s must be > 0")
 
 
 class SafetyLayer:

@@ -6,13 +6,16 @@
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from pydantic import Field
 
 from ula import envs
 from ula.errors import ConfigError
 from ula.latent import Decoder
+from ula.settings import PositiveFloat, Seed, settings
 from ula.teleop.backend import SimBackend
 from ula.teleop.devices import InputDevice, StickConfig
 from ula.teleop.ee_control import EEConfig, EndEffectorMapping
@@ -27,7 +30,7 @@ DEVICES = ("gamepad", "keyboard")
 VIEWERS = ("auto", "native", "web", "none")
 
 
-@dataclass(frozen=True)
+@settings
 class SessionConfig:
     """Everything a session needs."""
 
@@ -42,13 +45,13 @@ class SessionConfig:
     viewer: str = "auto"
     """"native" (MuJoCo desktop viewer), "web" (browser page on 127.0.0.1), "none", or "auto" (native with a
     display, web without)."""
-    port: int = 0
+    port: Annotated[int, Field(ge=0, le=65535)] = 0
     """Port of the web view, 0 = first free from 8080."""
-    viewer_fps: float = 30.0
+    viewer_fps: PositiveFloat = 30.0
     """Most viewer frames per second."""
     log_dir: Path | None = Path("runs/teleop")
     """Folder of the session logs (None: no log)."""
-    seed: int = 0
+    seed: Seed = 0
     """Seed of the scene's first reset (placement, initial state)."""
     reset_options: dict[str, Any] = field(default_factory=dict)
     """Options of the env's reset (Opening: ``opening`` m, ``q``, ``placement``)."""
