@@ -96,6 +96,39 @@ def test_ctrl_c_stops_the_run_and_its_ablation_and_a_rerun_resumes(tmp_path, cli
     assert json.loads((out / "pretrain" / "checkpoint" / "progress.json").read_text())["steps"] == 2400
 
 
+def _group_gone(pgid: int, within: float) -> bool:
+    deadline = time.time() + within
+    while time.time() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_the_ablation_worker_dies_with_its_run(tmp_path, sig):
+    """SIGTERM or kill -9 to the ``ula run`` process alone: its worker stops too, so nothing is left writing
+    into the run directory when it is taken up again."""
+    preset = tmp_path / "longer.json"
+    preset.write_text(json.dumps({"base": "quick", "pretrain": {"total_steps": 4800}}))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "ula.cli", "run", "opening", "--preset", str(preset), "--out",
+                             str(out)], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while not (out / "ablation.log").exists() and time.time() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    os.kill(proc.pid, sig)  # the main process only
+    _, stderr = proc.communicate(timeout=60)
+    assert _group_gone(proc.pid, within=10), "a worker outlived its run"
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 143 and stderr.strip().splitlines()[-1].startswith("ula: stopped (SIGTERM)")
+        assert "Traceback" not in stderr, stderr
+
+
 def test_eval_subcommand(quick_run, tmp_path, cli):
     proc = cli("eval", "opening", "--decoder", str(quick_run / "decoders" / "ours.pt"), "--preset", "quick",
                "--placements", "1", "--placement-seed", "2000000", "--out", str(tmp_path), cwd=tmp_path)

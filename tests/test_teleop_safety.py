@@ -7,6 +7,10 @@ import json
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis.extra.numpy import arrays as st_arrays
+from hypothesis.strategies import floats as st_floats
+from hypothesis.strategies import sampled_from as st_sampled
 
 from ula import envs
 from ula.envs import robot
@@ -133,6 +137,49 @@ def test_fuzz_1e5_commands_never_exceed_a_limit(backend):
         assert np.all(np.abs(outs[free] - prevs[free]) <= layer.qdd_limit * DT + 1e-9)
         checked += per_state
     assert checked == n_states * per_state == 100_000
+
+
+finite_or_not = st_floats(allow_nan=True, allow_infinity=True, allow_subnormal=True)
+
+
+@settings(max_examples=300, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(raw=st_arrays(np.float64, st_sampled((0, 1, 2, 3)), elements=finite_or_not),
+       q_frac=st_arrays(np.float64, 7, elements=st_floats(-0.02, 1.02)),
+       objects=st_arrays(np.float64, 4, elements=finite_or_not),  # Opening: opening, handle x y z
+       prev=st_arrays(np.float64, 7, elements=st_floats(-3, 3)))
+def test_any_stick_reading_through_decoder_and_safety_layer_respects_every_limit(backend, decoder_factory, raw,
+                                                                                 q_frac, objects, prev):
+    """The path a person's input takes (stick, decoder, safety layer) on any reading, joint state near or past the
+    limits, and object state: no command beyond a velocity, position or workspace limit; a wrong-shaped reading
+    is refused before the decoder. ``benchmarks/fuzz_safety.py`` runs 10^6 of these."""
+    decoder = decoder_factory(backend.env, scale=1e6)  # saturating outputs
+    m, d = backend.model, mujoco.MjData(backend.model)
+    site, dofs = m.site("ee").id, np.array([m.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
+    q = robot.Q_MIN + q_frac * (robot.Q_MAX - robot.Q_MIN)
+    d.qpos[[m.joint(n).qposadr[0] for n in robot.JOINT_NAMES]] = q
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jp, jr, site)
+    jac, ee = jp[:, dofs], d.site_xpos[site].copy()
+    layer = SafetyLayer(SafetyConfig())
+    layer.prev = np.clip(prev, -layer.qd_limit, layer.qd_limit)
+    if raw.shape != (2,):
+        with pytest.raises(ValueError):
+            apply_stick(raw, StickConfig())
+        return
+    u = apply_stick(raw, StickConfig())
+    qd = decoder(u[1:2][None], np.concatenate([q, objects])[None])[0]
+    out, _ = layer.filter(qd, q, ee, jac, DT)
+    assert out.shape == (7,) and np.all(np.isfinite(out))
+    assert np.all(np.abs(out) <= layer.qd_limit + 1e-12)
+    inside = (q >= robot.Q_MIN) & (q <= robot.Q_MAX)
+    nxt = q + out * DT
+    assert np.all(nxt[inside] <= robot.Q_MAX[inside] + 1e-9) and np.all(nxt[inside] >= robot.Q_MIN[inside] - 1e-9)
+    assert np.all(out[q > robot.Q_MAX] <= 0) and np.all(out[q < robot.Q_MIN] >= 0)
+    v = jac @ out
+    pred = ee + v * DT
+    assert np.all((pred >= layer.box_lo - 1e-9) | (v >= -1e-12)) and np.all((pred <= layer.box_hi + 1e-9) | (v <= 1e-12))
 
 
 # ----- watchdog -----

@@ -16,7 +16,9 @@ Errors print one line (``ula: error: ...``) and exit with status 2; no traceback
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import NoReturn
 
@@ -80,8 +82,8 @@ def _dispatch(args: argparse.Namespace) -> int:
 
     from ula import envs, pipeline
     from ula.config import load_preset, to_dict
-    from ula.evaluate import available_cores
     from ula.files import write_json_atomic
+    from ula.processes import available_cores
 
     if args.command in ("teleop", "study"):
         from ula.teleop import cli as teleop_cli
@@ -137,12 +139,22 @@ def _demos(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Stopped(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is: the stages stop their workers and keep what finished."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Stopped
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ula`` console script."""
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # --help (status 0), or a usage error already printed as one line (status 2)
         return int(exc.code or 0)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return _dispatch(args)
     except UlaError as exc:
@@ -153,9 +165,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ula: error: {where}{exc.strerror or exc}; free space or fix permissions, then run again (finished "
               "stages are kept)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("ula: interrupted; finished stages and the latest checkpoint are kept", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        stopped = isinstance(exc, _Stopped)
+        print(f"ula: {'stopped (SIGTERM)' if stopped else 'interrupted'}; finished stages and the latest checkpoint "
+              "are kept", file=sys.stderr)
+        return 143 if stopped else 130
 
 
 if __name__ == "__main__":

@@ -4,19 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
-import os
-import signal
 from dataclasses import field
 from typing import Annotated, Any
 
 import numpy as np
-import torch
 from pydantic import Field
 from tqdm import tqdm
 
 from ula import envs
 from ula.human import HumanConfig, SimulatedHuman, run_episode
 from ula.latent import Decoder
+from ula.processes import worker_init
 from ula.settings import Positive, Seed, settings
 
 # Placement seeds at and above this value are kept out of pre-training and rollouts.
@@ -58,16 +56,6 @@ def placements(env_name: str, n: int, seed: int) -> list[dict[str, float]]:
     out = [env.unwrapped.sample_placement(rng) for _ in range(n)]
     env.close()
     return out
-
-
-def available_cores() -> int:
-    """CPU cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
-def ignore_sigint() -> None:
-    """Worker-process setup: Ctrl-C belongs to the parent, which stops its workers with ``Pool.terminate``."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _cases(env_name: str, config: EvalConfig) -> list[tuple[dict[str, float], dict[str, Any], np.ndarray]]:
@@ -112,8 +100,7 @@ _worker: _Driver | None = None
 
 def _start_worker(env_name: str, decoder: Decoder, config: EvalConfig, cases: list[tuple[Any, ...]]) -> None:
     global _worker
-    ignore_sigint()
-    torch.set_num_threads(1)
+    worker_init()
     _worker = _Driver(env_name, decoder, config, cases)
 
 

@@ -30,9 +30,10 @@ import numpy as np
 from ula import data, envs, latent
 from ula.config import RunConfig, to_dict
 from ula.errors import ArtifactError
-from ula.evaluate import EvalConfig, available_cores, evaluate, ignore_sigint
+from ula.evaluate import EvalConfig, evaluate
 from ula.files import atomic_path, write_json_atomic
 from ula.pretrain import Pretrainer
+from ula.processes import available_cores, worker_init
 
 METHODS = ("ours", "random")
 
@@ -190,7 +191,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
     env_name = config.pretrain.env
     timings: dict[str, float] = {}
     start = time.time()
-    pool = multiprocessing.get_context("spawn").Pool(1, initializer=ignore_sigint)
+    pool = multiprocessing.get_context("spawn").Pool(1, initializer=worker_init)
     try:
         ablation = pool.apply_async(_ablation, (config, out))
         _log(f"random-policy ablation: beside pre-training, log {out / 'ablation.log'}")

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from ula.processes import worker_init
+
 T = TypeVar("T")
 
 CACHED, DONE, FAILED, BLOCKED = "cached", "done", "failed", "blocked"
@@ -24,14 +26,6 @@ CACHED, DONE, FAILED, BLOCKED = "cached", "done", "failed", "blocked"
 def default_jobs() -> int:
     """Worker processes: one per core."""
     return max(1, os.cpu_count() or 1)
-
-
-def init_worker() -> None:
-    """Per-process setup: one torch thread (small networks; threads only contend with the other workers)."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
-
-    torch.set_num_threads(1)
 
 
 @dataclass
@@ -107,7 +101,7 @@ class TaskGraph(Generic[T]):
         import multiprocessing
 
         pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=init_worker)
+                                   initializer=worker_init)
         try:
             while True:
                 for key in ready():
