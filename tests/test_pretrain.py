@@ -326,6 +326,22 @@ def test_pretraining_moves_the_drawer_more_than_the_random_policy(tmp_path):
     assert data.moves_through_every_bin(ours) and not data.moves_through_every_bin(rand)
 
 
+@pytest.mark.slow
+def test_the_method_beats_its_random_ablation_on_a_small_budget(tmp_path):
+    """The whole pipeline (``ula run``'s stages) on a fifth of the default's pre-training: the decoder learned
+    from pre-trained rollouts drives the drawer to its goals at least twice as closely as the one learned from a
+    random policy's rollouts. Fails if the method stops learning anywhere along the way."""
+    from ula import pipeline
+    from ula.config import load_preset, override
+
+    config = override(load_preset("default", "opening", 0), {
+        "pretrain": {"total_steps": 32_000, "checkpoint_every": 8_000, "progress": False},
+        "rollout": {"n_pairs": 6_000, "n_snapshots": 3}, "latent": {"epochs": 100}, "eval": {"n_placements": 3}})
+    results = pipeline.run(config, tmp_path, preset="test")
+    ours, rand = (results["methods"][m]["mean_final_error"] for m in ("ours", "random"))
+    assert ours < 0.5 * rand, (ours, rand)
+
+
 @pytest.mark.parametrize("kwargs", [{"total_steps": 0}, {"total_steps": -5}, {"checkpoint_every": 0},
                                     {"n_envs": 0}, {"n_envs": 3, "checkpoint_every": 100},
                                     {"n_envs": 2, "seed_dataset": "demos.h5"}])
