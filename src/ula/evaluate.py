@@ -8,6 +8,7 @@ from dataclasses import field
 from typing import Annotated, Any
 
 import numpy as np
+import torch
 from pydantic import Field
 from tqdm import tqdm
 
@@ -131,6 +132,10 @@ def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool
                 episodes.append(episode)
                 bar.update()
     else:
+        # One torch thread, as in the workers: the decoder's small batches gain nothing from more, and on a busy
+        # machine extra threads stall every call (the look-ahead decodes thousands of batches per episode).
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
         driver = _Driver(env_name, decoder, config, cases)
         try:
             episodes = []
@@ -139,6 +144,7 @@ def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool
                 bar.update()
         finally:
             driver.close()
+            torch.set_num_threads(threads)
     bar.close()
     final = np.array([e["final_error"] for e in episodes])
     closest = np.array([e["closest_error"] for e in episodes])
