@@ -76,10 +76,13 @@ def stage_of(out: Path) -> str:
     return f"{following[done[-1]]}, {ablation}"
 
 
-def trial(command, output, out: Path, preset: Path, delay: float, reference: dict) -> tuple[bool, str]:
+def trial(command, output, out: Path, preset: Path, delay: float, reference: dict) -> tuple[bool | None, str]:
+    """Kill after ``delay`` s and rerun; None where the command had finished before the kill (no trial)."""
     proc = subprocess.Popen(command(out, preset), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     time.sleep(delay)
+    if proc.poll() is not None:
+        return None, "finished before the kill"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     where = stage_of(out) if command is run_command else f"{len(list((out / 'cells').rglob('result.json')))} cells done"
@@ -107,21 +110,29 @@ def main() -> None:
         if n == 0:
             continue
         ref_dir = root / f"{name.split()[1]}_reference"
-        shutil.rmtree(ref_dir, ignore_errors=True)
-        start = time.perf_counter()
-        subprocess.run(command(ref_dir, preset), check=True, capture_output=True)
-        duration = time.perf_counter() - start
+        timing = ref_dir / "wall_s.txt"
+        if not timing.exists():  # a reference from an earlier call of this script in the same --out is kept
+            shutil.rmtree(ref_dir, ignore_errors=True)
+            start = time.perf_counter()
+            subprocess.run(command(ref_dir, preset), check=True, capture_output=True)
+            timing.write_text(f"{time.perf_counter() - start:.3f}")
+        duration = float(timing.read_text())
         reference = output(ref_dir)
         print(f"{name}: uninterrupted in {duration:.1f} s; {n} kills uniformly in (0, {duration:.1f}) s", flush=True)
-        for i in range(n):
+        i = 0
+        while i < n:
             delay = float(rng.uniform(0.0, duration))
             out = root / f"{name.split()[1]}_kill{i:02d}"
             shutil.rmtree(out, ignore_errors=True)
             same, where = trial(command, output, out, preset, delay, reference)
+            if same is None:  # the machine got less busy and the run was faster: draw again, from a shorter span
+                print(f"  (at {delay:5.1f} s the run had finished; drawn again from (0, {delay:.1f}) s)", flush=True)
+                duration = delay
+                continue
+            i += 1
             matched += same
             total += 1
-            print(f"  kill {i + 1:2d} at {delay:5.1f} s ({where}): {'same result' if same else 'DIFFERENT'}",
-                  flush=True)
+            print(f"  kill {i:2d} at {delay:5.1f} s ({where}): {'same result' if same else 'DIFFERENT'}", flush=True)
             if same:
                 shutil.rmtree(out, ignore_errors=True)
     print(f"{matched} of {total} killed runs finished with results equal to the uninterrupted run's")
