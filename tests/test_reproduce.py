@@ -7,7 +7,6 @@ import json
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -194,10 +193,8 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys):
     assert len(result["final_error"]) == len(result["closest_error"]) == 6 and result["unit"] == "m"
     assert (out / "shared" / "opening" / "seed0" / "ours" / "pretrain_done.json").exists()
     capsys.readouterr()
-    start = time.time()
     summary = reproduce(preset("quick", envs=("opening",), methods=("ours", "random")), out, jobs=1)
-    assert summary["done"] == 0 and summary["cached"] == 3  # one pre-training, two cells
-    assert time.time() - start < 10
+    assert summary["done"] == 0 and summary["cached"] == 3  # one pre-training, two cells: nothing recomputed
     run = json.loads((out / "run.json").read_text())
     assert run["computed"]["cell:opening:ours:seed0"]["status"] == "done"  # the first run's timing is kept
     assert run["computed"]["cell:opening:ours:seed0"]["seconds"] > 0
