@@ -28,11 +28,7 @@ def ula(capsys, *argv: str) -> str:
     """Run ``ula ARGV``; assert the one-line error and exit status 2; return the line."""
     code = main([str(a) for a in argv])
     captured = capsys.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert code == 2, (code, captured.err)
-    assert "Traceback" not in captured.err + captured.out
-    assert len(lines) == 1 and lines[0].startswith("ula: error: "), captured.err
-    return lines[0]
+    return assert_one_line_error(subprocess.CompletedProcess(argv, code, captured.out, captured.err))
 
 
 # ----- the command line -----

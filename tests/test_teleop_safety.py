@@ -89,26 +89,44 @@ def test_workspace_box_blocks_outward_motion_only(backend):
     assert v[0] > 0.02  # the motion along the floor survives
 
 
+def hand_at(model: mujoco.MjModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """End-effector position (3,) and position Jacobian (3, 7) of the arm at joint positions ``q``."""
+    d = mujoco.MjData(model)
+    d.qpos[[model.joint(n).qposadr[0] for n in robot.JOINT_NAMES]] = q
+    mujoco.mj_kinematics(model, d)
+    mujoco.mj_comPos(model, d)
+    site = model.site("ee").id
+    jp, jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, d, jp, jr, site)
+    return d.site_xpos[site].copy(), jp[:, [model.joint(n).dofadr[0] for n in robot.JOINT_NAMES]]
+
+
+def assert_within_limits(outs: np.ndarray, q: np.ndarray, ee: np.ndarray, jac: np.ndarray, layer: SafetyLayer):
+    """Commands (n, 7) sent from joint positions ``q``: finite, within the speed limit, never across a joint limit
+    (past one, only back toward the range), and the predicted hand in the box or not moving further out."""
+    assert np.all(np.isfinite(outs))
+    assert np.all(np.abs(outs) <= layer.qd_limit + 1e-12)
+    inside = (q >= robot.Q_MIN) & (q <= robot.Q_MAX)
+    nxt = q + outs * DT
+    assert np.all(nxt[:, inside] <= robot.Q_MAX[inside] + 1e-9)
+    assert np.all(nxt[:, inside] >= robot.Q_MIN[inside] - 1e-9)
+    assert np.all(outs[:, q > robot.Q_MAX] <= 0) and np.all(outs[:, q < robot.Q_MIN] >= 0)
+    v = outs @ jac.T
+    pred = ee + v * DT
+    assert np.all((pred >= layer.box_lo - 1e-9) | (v >= -1e-12))
+    assert np.all((pred <= layer.box_hi + 1e-9) | (v <= 1e-12))
+
+
 def test_fuzz_1e5_commands_never_exceed_a_limit(backend):
     """10^5 random, huge and non-finite commands from random joint states: every output respects every limit."""
     rng = np.random.default_rng(0)
-    m, d = backend.model, mujoco.MjData(backend.model)
-    ee = m.site("ee").id
-    dofs = np.array([m.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
-    qadr = np.array([m.joint(n).qposadr[0] for n in robot.JOINT_NAMES])
-    cfg = SafetyConfig()
-    layer = SafetyLayer(cfg)
-    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    layer = SafetyLayer(SafetyConfig())
     n_states, per_state = 200, 500
     checked = 0
     for _ in range(n_states):
         # Mostly inside the limits, some exactly at or a little past them (a real arm can overshoot).
         q = rng.uniform(robot.Q_MIN - 0.01, robot.Q_MAX + 0.01)
-        d.qpos[qadr] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_jacSite(m, d, jp, jr, ee)
-        jac, pos = jp[:, dofs].copy(), d.site_xpos[ee].copy()
+        pos, jac = hand_at(backend.model, q)
         scales = 10.0 ** rng.uniform(-2, 30, per_state)
         cmds = rng.standard_normal((per_state, 7)) * scales[:, None]
         bad = rng.random((per_state, 7))
@@ -120,19 +138,7 @@ def test_fuzz_1e5_commands_never_exceed_a_limit(backend):
             prevs[i] = layer.prev
             outs[i], acted = layer.filter(cmd, q, pos, jac, DT)
             free[i] = acted != ("nonfinite",) and "position" not in acted and "workspace" not in acted
-        assert np.all(np.isfinite(outs))
-        assert np.all(np.abs(outs) <= layer.qd_limit + 1e-12)
-        inside = (q >= robot.Q_MIN) & (q <= robot.Q_MAX)
-        nxt = q + outs * DT
-        assert np.all(nxt[:, inside] <= robot.Q_MAX[inside] + 1e-9)
-        assert np.all(nxt[:, inside] >= robot.Q_MIN[inside] - 1e-9)
-        # Past a limit, only motion back toward the range.
-        assert np.all(outs[:, q > robot.Q_MAX] <= 0) and np.all(outs[:, q < robot.Q_MIN] >= 0)
-        # Workspace: the predicted hand position stays inside, or does not move further outside.
-        v = outs @ jac.T
-        pred = pos + v * DT
-        assert np.all((pred >= layer.box_lo - 1e-9) | (v >= -1e-12))
-        assert np.all((pred <= layer.box_hi + 1e-9) | (v <= 1e-12))
+        assert_within_limits(outs, q, pos, jac, layer)
         # Acceleration: within the ramp unless it is a stop, or position / workspace had to brake harder.
         assert np.all(np.abs(outs[free] - prevs[free]) <= layer.qdd_limit * DT + 1e-9)
         checked += per_state
@@ -153,15 +159,8 @@ def test_any_stick_reading_through_decoder_and_safety_layer_respects_every_limit
     limits, and object state: no command beyond a velocity, position or workspace limit; a wrong-shaped reading
     is refused before the decoder. ``benchmarks/fuzz_safety.py`` runs 10^6 of these."""
     decoder = decoder_factory(backend.env, scale=1e6)  # saturating outputs
-    m, d = backend.model, mujoco.MjData(backend.model)
-    site, dofs = m.site("ee").id, np.array([m.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
     q = robot.Q_MIN + q_frac * (robot.Q_MAX - robot.Q_MIN)
-    d.qpos[[m.joint(n).qposadr[0] for n in robot.JOINT_NAMES]] = q
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-    mujoco.mj_jacSite(m, d, jp, jr, site)
-    jac, ee = jp[:, dofs], d.site_xpos[site].copy()
+    ee, jac = hand_at(backend.model, q)
     layer = SafetyLayer(SafetyConfig())
     layer.prev = np.clip(prev, -layer.qd_limit, layer.qd_limit)
     if raw.shape != (2,):
@@ -171,15 +170,8 @@ def test_any_stick_reading_through_decoder_and_safety_layer_respects_every_limit
     u = apply_stick(raw, StickConfig())
     qd = decoder(u[1:2][None], np.concatenate([q, objects])[None])[0]
     out, _ = layer.filter(qd, q, ee, jac, DT)
-    assert out.shape == (7,) and np.all(np.isfinite(out))
-    assert np.all(np.abs(out) <= layer.qd_limit + 1e-12)
-    inside = (q >= robot.Q_MIN) & (q <= robot.Q_MAX)
-    nxt = q + out * DT
-    assert np.all(nxt[inside] <= robot.Q_MAX[inside] + 1e-9) and np.all(nxt[inside] >= robot.Q_MIN[inside] - 1e-9)
-    assert np.all(out[q > robot.Q_MAX] <= 0) and np.all(out[q < robot.Q_MIN] >= 0)
-    v = jac @ out
-    pred = ee + v * DT
-    assert np.all((pred >= layer.box_lo - 1e-9) | (v >= -1e-12)) and np.all((pred <= layer.box_hi + 1e-9) | (v <= 1e-12))
+    assert out.shape == (7,)
+    assert_within_limits(out[None], q, ee, jac, layer)
 
 
 # ----- watchdog -----
