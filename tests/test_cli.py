@@ -18,7 +18,8 @@ import torch
 from helpers import assert_one_line_error
 
 from ula import config as run_config
-from ula import pipeline
+from ula import pipeline, provenance
+from ula.data import Dataset
 from ula.errors import ConfigError
 from ula.evaluate import EvalConfig
 from ula.latent import Decoder
@@ -67,6 +68,46 @@ def test_second_run_resumes_every_stage(quick_run, tmp_path, cli):
     results = json.loads((out / "results.json").read_text())
     first = json.loads((quick_run / "results.json").read_text())
     assert results["methods"]["ours"]["final_error"] == first["methods"]["ours"]["final_error"]
+
+
+def test_a_rerun_with_other_settings_remakes_what_they_change(quick_run, tmp_path, cli):
+    """`ula run --preset quick`, then the same directory with more rollout pairs: both datasets and both decoders
+    are made again (never the old 400-pair ones evaluated under the new config), pre-training is kept."""
+    out = tmp_path / "run"
+    shutil.copytree(quick_run, out)
+    kept = (out / "pretrain" / "checkpoint" / "model.zip").read_bytes()
+    old = {rel: (out / rel).read_bytes() for rel in ("decoders/ours.pt", "decoders/random.pt")}
+    preset = tmp_path / "more_pairs.json"
+    preset.write_text(json.dumps({"base": "quick", "rollout": {"n_pairs": 600}}))
+    proc = cli("run", "opening", "--preset", str(preset), "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "is made again: rollout.n_pairs: 400 -> 600" in proc.stdout
+    for method in ("ours", "random"):
+        assert len(Dataset.load(out / "datasets" / f"{method}.h5").actions) == 600
+        assert (out / "decoders" / f"{method}.pt").read_bytes() != old[f"decoders/{method}.pt"]
+        made = json.loads((out / "decoders" / f"{method}.pt.made.json").read_text())
+        assert made["inputs"] == {f"{method}.h5": provenance.digest(out / "datasets" / f"{method}.h5")}
+    assert (out / "pretrain" / "checkpoint" / "model.zip").read_bytes() == kept
+
+
+def test_a_stage_output_without_its_record_is_made_again(tmp_path):
+    config = run_config.load_preset("quick", "opening", 0)
+    first = pipeline.rollout(config, tmp_path, "random")
+    path = tmp_path / "datasets" / "random.h5"
+    made_with = {"env": "opening", "method": "random", "rollout": run_config.to_dict(config.rollout)}
+    assert provenance.staleness(path, made_with) == []
+    provenance.stamp_path(path).unlink()  # as after a crash between the dataset and its stamp, or an older ula
+    path.write_bytes(b"")  # and a file that would not even load
+    again = pipeline.rollout(config, tmp_path, "random")
+    np.testing.assert_array_equal(again.actions, first.actions)
+    decoder = pipeline.train(config, tmp_path, "random")
+    stamp = provenance.stamp_path(decoder).read_text()
+    assert pipeline.train(config, tmp_path, "random") == decoder and provenance.stamp_path(decoder).read_text() == stamp
+    changed = dataclasses.replace(config, latent=dataclasses.replace(config.latent, epochs=6))
+    before = decoder.read_bytes()
+    pipeline.train(changed, tmp_path, "random")
+    assert decoder.read_bytes() != before
+    assert json.loads(provenance.stamp_path(decoder).read_text())["settings"]["latent"]["epochs"] == 6
 
 
 def test_ctrl_c_stops_the_run_and_its_ablation_and_a_rerun_resumes(tmp_path, cli):

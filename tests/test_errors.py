@@ -13,6 +13,7 @@ import shutil
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -29,6 +30,9 @@ def ula(capsys, *argv: str) -> str:
     code = main([str(a) for a in argv])
     captured = capsys.readouterr()
     return assert_one_line_error(subprocess.CompletedProcess(argv, code, captured.out, captured.err))
+
+
+DOOR = Path(__file__).resolve().parents[1] / "examples" / "scenes" / "door"
 
 
 # ----- the command line -----
@@ -50,7 +54,7 @@ def ula(capsys, *argv: str) -> str:
     ("invalid-choice", ["demos", "opening", "--kind", "puppet"], "argument --kind: invalid choice"),
     ("reset-option", ["teleop", "opening", "--mode", "end-effector", "--reset", "opening"], "--reset takes KEY=NUMBER"),
     ("reset-option", ["teleop", "opening", "--mode", "end-effector", "--reset", "opening=nan"], "a finite number"),
-    ("latent-mode-without-decoder", ["teleop", "opening", "--viewer", "none"], "latent mode needs a decoder"),
+    ("latent-mode-without-decoder", ["teleop", str(DOOR), "--viewer", "none"], "none ships for ula/Scene-"),
 ])
 def test_command_line(capsys, tmp_path, monkeypatch, row, argv, fragment):
     monkeypatch.chdir(tmp_path)

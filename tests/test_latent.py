@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -212,3 +214,23 @@ def test_output_is_never_above_the_pandas_limits(opening_env, decoder_factory, s
     decoder = decoder_factory(opening_env, scale=1e3, qd_limit=np.full(7, 10.0))
     a = decoder(np.linspace(-1, 1, 41)[:, None], state)
     assert np.all(np.abs(a) <= robot.QD_MAX)
+
+
+@pytest.mark.parametrize("name", sorted(envs.ENVIRONMENTS))
+def test_every_task_ships_its_documented_decoder_and_it_fits_the_env(name):
+    from ula.decoders import bundled
+
+    env_id = envs.env_id(name)
+    path = bundled(env_id)
+    assert path is not None and path.is_file()
+    # The decoder whose results docs/results/default documents (seed 0 of the default preset), byte for byte.
+    documented = Path(__file__).resolve().parents[1] / "docs" / "results" / "default" / f"{name}_s0" / "ours.pt"
+    assert path.read_bytes() == documented.read_bytes()
+    env = envs.make(name)
+    try:
+        decoder = Decoder.load(path, env_id, env.unwrapped.layout)  # refuses a stale layout
+        obs, _ = env.reset(seed=0)
+        a = decoder(np.ones((1, decoder.latent_dim)), obs)
+        assert np.all(np.abs(a) <= env.unwrapped.qd_limit) and np.abs(a).max() > 0
+    finally:
+        env.close()

@@ -14,6 +14,7 @@ pytest.importorskip("pygame")
 
 from ula import envs
 from ula.cli import main
+from ula.decoders import bundled
 from ula.envs import robot
 from ula.latent import Decoder
 from ula.teleop.backend import SimBackend
@@ -206,8 +207,15 @@ def test_cli_teleop_end_effector_session_and_study_metrics(pad, tmp_path, capsys
     assert main(["study", "metrics", str(logs[0])]) == 0
     out = capsys.readouterr().out
     assert "Control" in out or "control s" in out
-    assert main(["teleop", "opening", "--viewer", "none"]) == 2  # latent mode without a decoder: one line
-    assert "needs a decoder" in capsys.readouterr().err
+
+
+def test_cli_teleop_without_decoder_drives_the_one_that_ships(pad, tmp_path, capsys):
+    rc = main(["teleop", "opening", "--viewer", "none", "--duration", "0.5", "--log-dir", str(tmp_path)])
+    assert rc == 0
+    assert "ships with ula" in capsys.readouterr().out
+    (log,) = tmp_path.glob("opening__latent__*.jsonl")
+    header, steps, _ = read_log(log)
+    assert header["decoders"] == [str(bundled("ula/Opening-v0"))] and steps
 
 
 def test_missing_gamepad_is_a_clear_error():

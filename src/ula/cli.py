@@ -9,6 +9,7 @@
     ula teleop ENV --decoder FILE [--mode end-effector] ... drive the arm with a gamepad (docs/teleop.md)
     ula study metrics LOG...                                 user-study metrics of teleop session logs
     ula reproduce --preset quick|full --out DIR ...          the paper's comparison, DIR/report.md (docs/reproduce.md)
+    ula export DECODER.pt|RUN_DIR [--out DIR]                decoders as ONNX graphs for the robot side
 
 Errors print one line (``ula: error: ...``) and exit with status 2; no traceback.
 """
@@ -71,6 +72,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--pairs", type=count, default=None, help="state-action pairs (default: the paper's size)")
     p.add_argument("--seed", type=seed, default=0, help="seed of participants, placements, goals and noise")
     p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
+    p = sub.add_parser("export", help="decoders as ONNX graphs (normalisation, deadband and limits included)")
+    p.add_argument("source", type=Path, help="a decoder file (.pt), or a run directory (every DIR/decoders/*.pt)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default: the decoder's directory, or RUN_DIR/export)")
     from ula.teleop import cli as teleop_cli
 
     teleop_cli.add_parsers(sub)
@@ -98,6 +103,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         grid = preset(args.preset, envs=split(args.envs), methods=split(args.methods), seeds=args.seeds)
         summary = reproduce(grid, writable_dir(args.out), jobs=args.jobs)
         return 1 if summary["failed"] or summary["blocked"] else 0
+    if args.command == "export":
+        return _export(args)
     envs.env_id(args.env)  # unknown env: one clear error before any work
     if args.command == "demos":
         return _demos(args)
@@ -136,6 +143,28 @@ def _demos(args: argparse.Namespace) -> int:
     path = dataset.save(args.out / "datasets" / demos.dataset_name(args.kind, args.sigma))
     cov = data.coverage(dataset, pipeline.coverage_edges(args.env))
     print(f"dataset {path} ({args.kind}, sigma {args.sigma:g}):\n{data.format_coverage(cov)}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from ula import latent, onnx_decoder
+    from ula.errors import ArtifactError
+
+    source: Path = args.source
+    if source.is_dir():
+        files = sorted((source / "decoders").glob("*.pt"))
+        if not files:
+            raise ArtifactError(f"{source} holds no decoders (expected {source / 'decoders'}/*.pt)")
+        out = args.out or source / "export"
+    else:
+        files, out = [source], args.out or source.parent
+    decoders = [latent.Decoder.load(f) for f in files]  # every file checked before anything is written
+    writable_dir(out)
+    for path, decoder in zip(files, decoders):
+        target = out / f"{path.stem}.onnx"
+        check = onnx_decoder.export(decoder, target, source=path)
+        print(f"{target} ({decoder.env_id}, latent {decoder.latent_dim}): equal to {path} within "
+              f"{check['max_abs_diff']:.1g} rad/s on {check['inputs']} random inputs")
     return 0
 
 

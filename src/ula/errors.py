@@ -33,3 +33,7 @@ class DeviceError(TeleopError):
 
 class ViewerError(TeleopError):
     """A viewer cannot be opened here (no display, no browser support)."""
+
+
+class MissingExtraError(UlaError):
+    """A feature needs an optional dependency that is not installed."""

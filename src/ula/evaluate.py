@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from ula import envs
 from ula.human import HumanConfig, SimulatedHuman, run_episode
-from ula.latent import Decoder
+from ula.latent import DecoderFile
 from ula.processes import worker_init
 from ula.settings import Positive, Seed, settings
 
@@ -72,7 +72,7 @@ def _cases(env_name: str, config: EvalConfig) -> list[tuple[dict[str, float], di
 class _Driver:
     """The simulated human in one environment, driving the evaluation's episodes by index."""
 
-    def __init__(self, env_name: str, decoder: Decoder, config: EvalConfig, cases: list[tuple[Any, ...]]) -> None:
+    def __init__(self, env_name: str, decoder: DecoderFile, config: EvalConfig, cases: list[tuple[Any, ...]]) -> None:
         self.env = envs.make(env_name)
         self.human = SimulatedHuman(self.env.unwrapped, decoder, config.human)
         self.cases = cases
@@ -99,7 +99,7 @@ class _Driver:
 _worker: _Driver | None = None
 
 
-def _start_worker(env_name: str, decoder: Decoder, config: EvalConfig, cases: list[tuple[Any, ...]]) -> None:
+def _start_worker(env_name: str, decoder: DecoderFile, config: EvalConfig, cases: list[tuple[Any, ...]]) -> None:
     global _worker
     worker_init()
     _worker = _Driver(env_name, decoder, config, cases)
@@ -110,7 +110,7 @@ def _worker_episode(i: int) -> dict[str, Any]:
     return _worker.episode(i)
 
 
-def evaluate(env_name: str, decoder: Decoder, config: EvalConfig, progress: bool = True,
+def evaluate(env_name: str, decoder: DecoderFile, config: EvalConfig, progress: bool = True,
              label: str = "eval", workers: int = 1) -> dict[str, Any]:
     """Run the simulated human for every placement x start state x goal.
 

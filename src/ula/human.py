@@ -37,7 +37,7 @@ from pydantic import Field
 from ula.envs import robot
 from ula.envs.base import PandaTaskEnv
 from ula.errors import ConfigError
-from ula.latent import Decoder
+from ula.latent import DecoderFile
 from ula.settings import NonNegative, NonNegativeFloat, Positive, PositiveFloat, settings
 
 DETOUR_RETRY = 5e-3
@@ -106,7 +106,7 @@ class SimulatedHuman:
         config: settings.
     """
 
-    def __init__(self, env: PandaTaskEnv, decoder: Decoder, config: HumanConfig) -> None:
+    def __init__(self, env: PandaTaskEnv, decoder: DecoderFile, config: HumanConfig) -> None:
         decoder.check_env(env.spec.id if env.spec else decoder.env_id, env.layout)
         self.env = env
         self.decoder = decoder

@@ -80,24 +80,56 @@ class Autoencoder(nn.Module):
         return self.decode(self.encode(s, a), s)
 
 
-class Decoder:
-    """The teleoperation mapping a = phi(z, s), with everything needed to use it safely.
+class DecoderFile:
+    """What every form of a decoder knows and checks, whatever computes it (torch here, onnxruntime in
+    :mod:`ula.onnx_decoder`): the metadata, the environment check, and the input checks.
 
-    Call it with joystick input z (B, d) in [-1, 1] and states (B, n_obs); it returns joint velocities (B, 7) in
-    rad/s. The stick's range is mapped onto the range the encoder actually uses (1st to 99th percentile of the
-    training latents, per dimension), so full deflection reaches the dataset's extreme motions. Then:
-    non-finite z or states give zero, z is clipped to [-1, 1], ||z|| <= deadband gives exactly zero, and the
-    output is clipped to the joint-speed limit stored in the file (never above the Panda's limits).
+    Call it with joystick input z (B, d) in [-1, 1] and states (B, n_obs) (one state serves every z); it returns
+    joint velocities (B, 7) in rad/s. The stick's range is mapped onto the range the encoder actually uses (1st to
+    99th percentile of the training latents, per dimension), so full deflection reaches the dataset's extreme
+    motions. Then: non-finite z or states give zero, z is clipped to [-1, 1], ||z|| <= deadband gives exactly
+    zero, and the output is clipped to the joint-speed limit stored in the file (never above the Panda's limits).
     """
 
-    def __init__(self, net: nn.Module, meta: dict[str, Any]) -> None:
-        self.net = net.eval()
+    def __init__(self, meta: dict[str, Any]) -> None:
         self.meta = meta
         self.env_id: str = meta["env_id"]
         self.layout = StateLayout.from_dict(meta["layout"])
         self.latent_dim: int = int(meta["latent_dim"])
         self.deadband: float = float(meta["deadband"])
         self.qd_limit = np.minimum(np.asarray(meta["qd_limit"], dtype=np.float64), robot.QD_MAX)
+
+    def inputs(self, z: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """z and states as float64 (B, d) and (B, n_obs) arrays of one batch size; raise on wrong sizes."""
+        z = np.atleast_2d(np.asarray(z, dtype=np.float64))
+        states = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        if z.ndim != 2 or states.ndim != 2 or z.shape[1] != self.latent_dim or states.shape[1] != len(
+                self.layout.names):
+            raise ConfigError(f"decoder expects z of size {self.latent_dim} and states of size "
+                              f"{len(self.layout.names)}, got shapes {z.shape} and {states.shape}")
+        if len(states) == 1 and len(z) > 1:
+            states = np.repeat(states, len(z), axis=0)
+        if len(states) != len(z):
+            raise ConfigError(f"decoder got {len(z)} inputs z but {len(states)} states")
+        return z, states
+
+    def check_env(self, env_id: str, layout: StateLayout) -> None:
+        """Raise if this decoder was made for another environment or state layout."""
+        if env_id != self.env_id:
+            raise ArtifactError(f"decoder was trained for '{self.env_id}', not '{env_id}'; train one for "
+                                f"'{env_id}' with `ula train`")
+        if layout.names != self.layout.names:
+            raise ArtifactError(f"decoder's state layout {self.layout.names} does not match the environment's "
+                                f"{layout.names}")
+
+
+class Decoder(DecoderFile):
+    """The teleoperation mapping a = phi(z, s) as trained (a torch network), with everything needed to use it
+    safely (:class:`DecoderFile`)."""
+
+    def __init__(self, net: nn.Module, meta: dict[str, Any]) -> None:
+        super().__init__(meta)
+        self.net = net.eval()
         self._s_mean = torch.as_tensor(meta["s_mean"], dtype=torch.float32)
         self._s_std = torch.as_tensor(meta["s_std"], dtype=torch.float32)
         self._a_mean = np.asarray(meta["a_mean"])
@@ -106,13 +138,7 @@ class Decoder:
         self._z_half = np.asarray(meta.get("z_half_range", np.ones(self.latent_dim)))
 
     def __call__(self, z: np.ndarray, states: np.ndarray) -> np.ndarray:
-        z = np.atleast_2d(np.asarray(z, dtype=np.float64))
-        states = np.atleast_2d(np.asarray(states, dtype=np.float64))
-        if z.shape[1] != self.latent_dim or states.shape[1] != len(self.layout.names):
-            raise ConfigError(f"decoder expects z of size {self.latent_dim} and states of size "
-                              f"{len(self.layout.names)}, got {z.shape[1]} and {states.shape[1]}")
-        if len(states) == 1 and len(z) > 1:
-            states = np.repeat(states, len(z), axis=0)
+        z, states = self.inputs(z, states)
         bad = ~(np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(states), axis=1))
         z = np.clip(np.nan_to_num(z), -1.0, 1.0)
         latent = self._z_center + z * self._z_half
@@ -124,15 +150,6 @@ class Decoder:
         stop = bad | (np.linalg.norm(z, axis=1) <= self.deadband)
         a[stop] = 0.0
         return a
-
-    def check_env(self, env_id: str, layout: StateLayout) -> None:
-        """Raise if this decoder was made for another environment or state layout."""
-        if env_id != self.env_id:
-            raise ArtifactError(f"decoder was trained for '{self.env_id}', not '{env_id}'; train one for "
-                                f"'{env_id}' with `ula train`")
-        if layout.names != self.layout.names:
-            raise ArtifactError(f"decoder's state layout {self.layout.names} does not match the environment's "
-                                f"{layout.names}")
 
     def save(self, path: Path) -> Path:
         path = Path(path)
@@ -171,6 +188,16 @@ class Decoder:
         if env_id is not None:
             decoder.check_env(env_id, layout or decoder.layout)
         return decoder
+
+
+def load_decoder(path: Path, env_id: str | None = None, layout: StateLayout | None = None) -> DecoderFile:
+    """Load a decoder file of either form: ``.onnx`` (exported, run by onnxruntime) or ula's own ``.pt``; with
+    ``env_id`` (and ``layout``) given, refuse one made for another environment."""
+    if Path(path).suffix == ".onnx":
+        from ula.onnx_decoder import OnnxDecoder
+
+        return OnnxDecoder.load(path, env_id, layout)
+    return Decoder.load(path, env_id, layout)
 
 
 class _DecoderNet(nn.Module):

@@ -11,7 +11,9 @@ Run directory::
     DIR/ablation.log                   output of the random-policy ablation (runs beside pre-training)
     DIR/results.json                   evaluation of every method, stage timings
 
-Every stage skips work whose output already exists, so an interrupted ``run`` resumes where it stopped.
+Every stage skips work whose output already exists and was made with the same settings from the same inputs
+(each output's ``.made.json`` stamp, :mod:`ula.provenance`), so an interrupted ``run`` resumes where it stopped
+and a rerun with other settings makes again what they change.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ula import data, envs, latent
+from ula import data, envs, latent, provenance
 from ula.config import RunConfig, to_dict
 from ula.errors import ArtifactError
 from ula.evaluate import EvalConfig, evaluate
@@ -66,15 +68,23 @@ def coverage_edges(env_name: str) -> np.ndarray:
 
 
 def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = False) -> data.Dataset:
-    """Collect the dataset of ``method`` ('ours': pre-training snapshots, 'random': uniform random policy)."""
+    """Collect the dataset of ``method`` ('ours': pre-training snapshots, 'random': uniform random policy).
+
+    An existing dataset is reused only if it was made with this run's rollout settings from the same snapshots
+    (:mod:`ula.provenance`); otherwise it is collected again.
+    """
     path = out / "datasets" / f"{method}.h5"
-    if path.exists() and not force:
+    cfg = config.rollout
+    env_name = config.pretrain.env
+    files = snapshot_files(out, cfg.n_snapshots) if method == "ours" else []
+    made_with = {"env": env_name, "method": method, "rollout": to_dict(cfg)}
+    stale = provenance.staleness(path, made_with, files)
+    if not stale and not force:
         dataset = data.Dataset.load(path)
     else:
-        cfg = config.rollout
-        env_name = config.pretrain.env
+        if path.exists() and not force:
+            _log(f"{path} is made again: {'; '.join(stale)}")
         if method == "ours":
-            files = snapshot_files(out, cfg.n_snapshots)
             policies = data.snapshot_policies(files, cfg.deterministic, cfg.seed)
             source = {"policy": "sac-snapshots", "files": [f.name for f in files], "seed": cfg.seed,
                       "deterministic": cfg.deterministic}
@@ -85,6 +95,7 @@ def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = Fa
             source = {"policy": "uniform-random", "seed": cfg.seed}
         dataset = data.collect(env_name, policies, cfg.n_pairs, seed=data.rollout_seed(cfg.seed), source=source)
         dataset.save(path)
+        provenance.stamp(path, made_with, files)
     cov = data.coverage(dataset, coverage_edges(config.pretrain.env))
     write_json_atomic(out / "datasets" / f"coverage_{method}.json", cov)
     _log(f"dataset {path} ({method}):\n{data.format_coverage(cov)}")
@@ -97,16 +108,20 @@ def train(config: RunConfig, out: Path, method: str = "ours", force: bool = Fals
     With ``select.candidates`` > 1, one autoencoder per candidate seed is trained (kept in
     ``decoders/candidates/``), each is driven by the simulated human on the selection placements, and the one
     with the lowest mean final error becomes the decoder; ``decoders/selection_{method}.json`` records the
-    scores.
+    scores. An existing decoder is reused only if it was made with this run's settings from the same dataset
+    (:mod:`ula.provenance`).
     """
     path = out / "decoders" / f"{method}.pt"
-    if path.exists() and not force:
-        return path
     sel = config.select
     record_path = out / "decoders" / f"selection_{method}.json"
     if sel.candidates == 1:
         record_path.unlink(missing_ok=True)  # no stale record of an earlier selection
         return _train_one(config, out, method, config.latent.seed, path, force=force)
+    dataset_file = out / "datasets" / f"{method}.h5"
+    made_with = {"env": config.pretrain.env, "method": method, "latent": to_dict(config.latent),
+                 "select": to_dict(sel), "human": to_dict(config.eval.human)}
+    if not provenance.staleness(path, made_with, [dataset_file]) and not force:
+        return path
     ecfg = dataclasses.replace(config.eval, n_placements=sel.n_placements, placement_seed=sel.placement_seed)
     scores, seeds = [], []
     for i in range(sel.candidates):
@@ -122,20 +137,29 @@ def train(config: RunConfig, out: Path, method: str = "ours", force: bool = Fals
     write_json_atomic(record_path, record)
     with atomic_path(path) as tmp:  # an interrupted copy never leaves a partial decoder behind
         shutil.copyfile(out / "decoders" / "candidates" / f"{method}_{best}.pt", tmp)
+    provenance.stamp(path, made_with, [dataset_file])
     _log(f"decoder {path}: candidate {best} of {sel.candidates}")
     return path
 
 
 def _train_one(config: RunConfig, out: Path, method: str, seed: int, path: Path, force: bool = False) -> Path:
-    """One autoencoder on the dataset of ``method`` with latent seed ``seed``, saved to ``path``."""
-    if path.exists() and not force:
+    """One autoencoder on the dataset of ``method`` with latent seed ``seed``, saved to ``path`` (reused if made
+    with these settings from the same dataset)."""
+    dataset_file = out / "datasets" / f"{method}.h5"
+    made_with = {"env": config.pretrain.env, "method": method,
+                 "latent": to_dict(dataclasses.replace(config.latent, seed=seed))}
+    stale = provenance.staleness(path, made_with, [dataset_file])
+    if not stale and not force:
         return path
-    dataset = data.Dataset.load(out / "datasets" / f"{method}.h5")
+    if path.exists() and not force:
+        _log(f"{path} is made again: {'; '.join(stale)}")
+    dataset = data.Dataset.load(dataset_file)
     env = envs.make(config.pretrain.env)
     cfg = dataclasses.replace(config.latent, latent_dim=env.unwrapped.latent_dim, seed=seed)
     decoder, stats = latent.train(dataset, cfg, env.unwrapped.qd_limit)
     env.close()
     decoder.save(path)
+    provenance.stamp(path, made_with, [dataset_file])
     _log(f"decoder {path}: reconstruction loss {stats['train_loss']:.4f} (normalised units), "
          f"{stats['seconds']:.1f} s")
     return path
@@ -144,7 +168,7 @@ def _train_one(config: RunConfig, out: Path, method: str, seed: int, path: Path,
 def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, label: str = "eval", workers: int = 1
                      ) -> dict[str, Any]:
     """Evaluate one decoder file with the simulated human (on ``workers`` processes)."""
-    decoder = latent.Decoder.load(decoder_path, env_id=envs.env_id(env_name))
+    decoder = latent.load_decoder(decoder_path, env_id=envs.env_id(env_name))
     return evaluate(env_name, decoder, config, label=label, workers=workers)
 
 

@@ -35,6 +35,7 @@ from tqdm import tqdm
 from ula import envs
 from ula.errors import ArtifactError, ConfigError
 from ula.files import atomic_path, write_text_atomic
+from ula.provenance import changed_settings
 from ula.reward import IntrinsicReward, RewardConfig
 from ula.settings import NonNegative, Positive, PositiveFloat, Seed, settings
 
@@ -111,20 +112,6 @@ class PretrainConfig:
 RESUMABLE_CHANGES = ("total_steps", "progress", "torch_threads")
 """Pre-training settings a resumed run may change: a longer budget continues the same run, and the other two do
 not touch what is learned."""
-
-
-def _changed_settings(saved: dict[str, Any], now: dict[str, Any], prefix: str = "") -> list[str]:
-    """Dotted names of the settings that differ between a checkpoint's config and this run's, except
-    :data:`RESUMABLE_CHANGES` (a field missing from an older checkpoint counts as unchanged)."""
-    changed = []
-    for key, value in now.items():
-        if not prefix and key in RESUMABLE_CHANGES or key not in saved:
-            continue
-        if isinstance(value, dict) and isinstance(saved[key], dict):
-            changed += _changed_settings(saved[key], value, f"{prefix}{key}.")
-        elif saved[key] != value:
-            changed.append(f"{prefix}{key}: {saved[key]!r} -> {value!r}")
-    return changed
 
 
 class IntrinsicRewardWrapper(gym.Wrapper):
@@ -348,7 +335,8 @@ class Pretrainer:
         if made_with.get("env") != self.config.env:
             raise ArtifactError(f"checkpoint in {self.ckpt} is for env '{made_with.get('env')}', not "
                                 f"'{self.config.env}'; use another --out")
-        changed = _changed_settings(made_with, json.loads(json.dumps(asdict(self.config), default=str)))
+        changed = changed_settings(made_with, json.loads(json.dumps(asdict(self.config), default=str)),
+                                   ignore=RESUMABLE_CHANGES)
         if changed:
             raise ArtifactError(f"checkpoint in {self.ckpt} was made with other settings ({', '.join(changed)}); "
                                 "resuming would mix them in one run: use another --out, or the settings it was made "

@@ -1,6 +1,6 @@
 """The ``ula teleop`` and ``ula study`` subcommands (argument parsing only; the work is in the library).
 
-    ula teleop ENV --decoder FILE [--decoder FILE2] [--device gamepad|keyboard] [--viewer auto|native|web|none]
+    ula teleop ENV [--decoder FILE [--decoder FILE2]] [--device gamepad|keyboard] [--viewer auto|native|web|none]
     ula teleop ENV --mode end-effector ...
     ula study metrics LOG [LOG ...] [--json]
 """
@@ -23,7 +23,8 @@ def add_parsers(sub: Any) -> None:
                                       "end-effector baseline (docs/teleop.md)")
     p.add_argument("env", help="environment name (e.g. opening)")
     p.add_argument("--decoder", type=Path, action="append", default=[],
-                   help="decoder file (.pt); give two to toggle between latent spaces")
+                   help="decoder file (.pt, or .onnx from `ula export`); give two to toggle between latent spaces "
+                        "(none: the one that ships for a built-in task)")
     p.add_argument("--mode", choices=("latent", "end-effector"), default="latent", help="mapping")
     p.add_argument("--device", choices=("gamepad", "keyboard"), default="gamepad", help="input device")
     p.add_argument("--viewer", choices=("auto", "native", "web", "none"), default="auto",

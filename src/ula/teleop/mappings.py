@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ula.errors import ArtifactError, ConfigError
-from ula.latent import Decoder
+from ula.latent import DecoderFile
 from ula.teleop.backend import RobotState
 
 
@@ -57,7 +57,7 @@ class LatentMapping(Mapping):
 
     kind = "latent"
 
-    def __init__(self, decoders: Sequence[Decoder], env_id: str, layout, names: Sequence[str] | None = None
+    def __init__(self, decoders: Sequence[DecoderFile], env_id: str, layout, names: Sequence[str] | None = None
                  ) -> None:
         super().__init__()
         if not decoders:
@@ -70,7 +70,7 @@ class LatentMapping(Mapping):
             raise ArtifactError("one name per decoder")
 
     @property
-    def decoder(self) -> Decoder:
+    def decoder(self) -> DecoderFile:
         return self.decoders[self.mode]
 
     def input_of(self, u: np.ndarray) -> np.ndarray:

@@ -13,8 +13,9 @@ from typing import Annotated, Any
 from pydantic import Field
 
 from ula import envs
+from ula.decoders import bundled
 from ula.errors import ConfigError
-from ula.latent import Decoder
+from ula.latent import load_decoder
 from ula.settings import PositiveFloat, Seed, settings
 from ula.teleop.backend import SimBackend
 from ula.teleop.devices import InputDevice, StickConfig
@@ -39,7 +40,8 @@ class SessionConfig:
     mode: str = "latent"
     """"latent" (learned decoders) or "end-effector" (the baseline)."""
     decoders: tuple[Path, ...] = ()
-    """Decoder files for latent mode; the toggle button steps through them."""
+    """Decoder files (.pt or exported .onnx) for latent mode; the toggle button steps through them. None given:
+    the decoder that ships with ula for a built-in task (:mod:`ula.decoders`)."""
     device: str = "gamepad"
     """"gamepad" (any SDL joystick) or "keyboard" (needs a desktop window)."""
     viewer: str = "auto"
@@ -71,9 +73,16 @@ class SessionConfig:
             raise ConfigError(f"unknown device '{self.device}'; choose {' or '.join(DEVICES)}")
         if self.viewer not in VIEWERS:
             raise ConfigError(f"unknown viewer '{self.viewer}'; choose one of {', '.join(VIEWERS)}")
-        if self.mode == "latent" and not self.decoders:
-            raise ConfigError("latent mode needs a decoder: --decoder FILE (train one with `ula train`), or use "
-                              "--mode end-effector")
+
+    def decoder_files(self, env_id: str) -> tuple[Path, ...]:
+        """The decoders of latent mode: those given, or the one shipped for a built-in task."""
+        if self.decoders:
+            return self.decoders
+        shipped = bundled(env_id)
+        if shipped is None:
+            raise ConfigError(f"latent mode needs a decoder: --decoder FILE (none ships for {env_id}; train one "
+                              "with `ula train`), or use --mode end-effector")
+        return (shipped,)
 
 
 def make_device(config: SessionConfig) -> InputDevice:
@@ -89,8 +98,9 @@ def make_mapping(config: SessionConfig, backend: SimBackend) -> Mapping:
     """Latent actions from the decoder files, or the end-effector baseline."""
     if config.mode == "end-effector":
         return EndEffectorMapping(config.ee)
-    decoders = [Decoder.load(p, backend.env_id, backend.layout) for p in config.decoders]
-    return LatentMapping(decoders, backend.env_id, backend.layout, names=[Path(p).stem for p in config.decoders])
+    files = config.decoder_files(backend.env_id)
+    decoders = [load_decoder(p, backend.env_id, backend.layout) for p in files]
+    return LatentMapping(decoders, backend.env_id, backend.layout, names=[Path(p).stem for p in files])
 
 
 def resolve_viewer(kind: str) -> str:
@@ -111,6 +121,8 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
         The session's result (reason it ended, steps, log path, timing).
     """
     env_id = envs.env_id(config.env)
+    if config.mode == "latent" and not config.decoders:
+        announce(f"teleop: decoder {config.decoder_files(env_id)[0]} (ships with ula: `default` preset, seed 0)")
     env = envs.make(env_id, control_hz=config.loop.control_hz,
                     max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
     backend = SimBackend(env, config.reset_options, seed=config.seed)
@@ -141,7 +153,7 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
 
 def _header(config: SessionConfig, env_id: str, mapping: Mapping, device: InputDevice) -> dict[str, Any]:
     return {"env_id": env_id, "mapping": mapping.kind, "modes": list(mapping.modes),
-            "decoders": [str(p) for p in config.decoders], "device": device.name,
+            "decoders": [str(p) for p in config.decoder_files(env_id)] if config.mode == "latent" else [], "device": device.name,
             "joystick": getattr(device, "joystick_name", ""), "control_hz": config.loop.control_hz,
             "inner_hz": config.loop.inner_hz, "deadband": config.stick.deadband, "seed": config.seed,
             "reset_options": {k: v for k, v in config.reset_options.items()},

@@ -1,0 +1,78 @@
+"""Outputs that know what made them.
+
+Beside each stage output ``X`` a stamp ``X.made.json`` records the settings and the input files (by SHA-256)
+the output was made from. A stage reuses an existing output only when its stamp matches the settings and inputs
+of this run; otherwise it says what changed and makes the output again. An output without a stamp (a crash
+between writing the output and its stamp, or a run directory of an older ula) is made again too, so a
+directory never silently serves a dataset or decoder made with other settings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ula.files import write_json_atomic
+
+
+def stamp_path(path: Path) -> Path:
+    """Where the stamp of output ``path`` lives."""
+    path = Path(path)
+    return path.with_name(f"{path.name}.made.json")
+
+
+def digest(path: Path) -> str:
+    """SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def changed_settings(saved: dict[str, Any], now: dict[str, Any], prefix: str = "",
+                     ignore: Sequence[str] = ()) -> list[str]:
+    """``"a.b: old -> new"`` for every setting that differs between two nested settings dicts, except the
+    top-level names in ``ignore``; a field missing from ``saved`` (written by an older ula) counts as unchanged."""
+    changed = []
+    for key, value in now.items():
+        if not prefix and key in ignore or key not in saved:
+            continue
+        if isinstance(value, dict) and isinstance(saved[key], dict):
+            changed += changed_settings(saved[key], value, f"{prefix}{key}.")
+        elif saved[key] != value:
+            changed.append(f"{prefix}{key}: {saved[key]!r} -> {value!r}")
+    return changed
+
+
+def _record(settings: dict[str, Any], inputs: Sequence[Path]) -> dict[str, Any]:
+    return {"settings": json.loads(json.dumps(settings, default=str)),
+            "inputs": {Path(p).name: digest(p) for p in inputs}}
+
+
+def stamp(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> None:
+    """Record that output ``path`` (already written) was made with ``settings`` from ``inputs``."""
+    write_json_atomic(stamp_path(path), _record(settings, inputs))
+
+
+def staleness(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> list[str]:
+    """Why output ``path`` cannot be reused with ``settings`` and ``inputs``: empty when it exists and its stamp
+    matches; otherwise what differs (or that it is missing or has no stamp)."""
+    path = Path(path)
+    if not path.exists():
+        return ["not made yet"]
+    try:
+        saved = json.loads(stamp_path(path).read_text())
+        saved_settings, saved_inputs = saved["settings"], saved["inputs"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return ["no record of the settings it was made with"]
+    now = _record(settings, inputs)
+    reasons = changed_settings(saved_settings, now["settings"])
+    if saved_inputs != now["inputs"]:
+        names = sorted(set(saved_inputs) | set(now["inputs"]))
+        reasons.append("inputs changed (" + ", ".join(n for n in names if saved_inputs.get(n) != now["inputs"].get(n))
+                       + ")")
+    return reasons
