@@ -314,7 +314,7 @@ def test_session_logs(capsys, tmp_path):
 def test_no_gamepad(capsys, tmp_path, monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     assert "not available" in ula(capsys, "teleop", "opening", "--mode", "end-effector", "--viewer", "none",
-                                  "--gamepad-index", "7", "--no-log")
+                                  "--device", "gamepad", "--gamepad-index", "7", "--no-log")
 
 
 def test_no_display_for_the_native_viewer(monkeypatch, opening_env):

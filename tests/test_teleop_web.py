@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import io
 import json
 import os
@@ -192,3 +193,61 @@ def test_browser_shows_the_scene_and_follows_the_arm(web_session):
     # The picture follows the arm: many pixels of the scene changed between before and after the motion.
     changed = np.abs(after[scene] - before[scene]).sum(axis=-1) > 60
     assert changed.mean() > 0.005, changed.mean()
+
+
+def _key(chrome: _Chromium, kind: str, key: str, code: int) -> None:
+    chrome.call("Input.dispatchKeyEvent", type=kind, key=key, code=key if len(key) > 1 else f"Key{key.upper()}",
+                windowsVirtualKeyCode=code, nativeVirtualKeyCode=code)
+
+
+# ~15 s: Chromium start, WebAssembly load, a key held for a second (skips without Chromium; CI installs it)
+def test_keys_in_the_page_drive_the_arm_and_a_closed_page_stops_it(web_session):
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("chromium is not installed (Debian: apt-get install -y chromium)")
+    from ula.teleop.web import BrowserKeyboardDevice
+
+    class Quittable(BrowserKeyboardDevice):
+        stop = threading.Event()
+
+        def read(self) -> InputSample:
+            sample = super().read()
+            return dataclasses.replace(sample, actions=(Action.QUIT,)) if self.stop.is_set() else sample
+
+    backend, view = web_session
+    device = Quittable(view)
+    device.connect()
+    assert device.read().t == -float("inf")  # no page yet: the watchdog lets nothing move
+    result: dict = {}
+    worker = threading.Thread(target=lambda: result.update(res=run_session(
+        backend, device, EndEffectorMapping(), view, TeleopConfig(duration_s=60))), daemon=True)
+    worker.start()
+    chrome = _Chromium(exe, view.url)
+    try:
+        deadline = time.monotonic() + 45
+        while not _scene_drawn(chrome.screenshot()) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        for kind in ("mousePressed", "mouseReleased"):  # focus the page, as a person clicks it
+            chrome.call("Input.dispatchMouseEvent", type=kind, x=480, y=320, button="left", clickCount=1)
+        x0 = backend.state().ee[0]
+        _key(chrome, "keyDown", "ArrowDown", 40)  # stick down: the hand comes toward the person (-x)
+        while backend.state().ee[0] > x0 - 0.08 and time.monotonic() < deadline + 10:
+            time.sleep(0.1)
+        moved = x0 - backend.state().ee[0]
+        _key(chrome, "keyUp", "ArrowDown", 40)
+        time.sleep(0.5)
+        x1 = backend.state().ee[0]
+        time.sleep(0.5)
+        held_still = abs(backend.state().ee[0] - x1)
+        chrome.close()  # the page goes away: no more frames, so the readings go stale
+        time.sleep(1.0)
+        stale_for = time.monotonic() - device.read().t
+    finally:
+        device.stop.set()
+        worker.join(10)
+        view.close()
+        chrome.close()
+    assert moved > 0.05, moved  # the held key moved the arm
+    assert held_still < 0.005, held_still  # released: it stopped
+    assert stale_for > 0.9 and stale_for > TeleopConfig().safety.watchdog_timeout_s  # the watchdog stops the arm
+    assert result["res"].reason == "quit"

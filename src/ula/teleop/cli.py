@@ -26,7 +26,9 @@ def add_parsers(sub: Any) -> None:
                    help="decoder file (.pt, or .onnx from `ula export`); give two to toggle between latent spaces "
                         "(none: the one that ships for a built-in task)")
     p.add_argument("--mode", choices=("latent", "end-effector"), default="latent", help="mapping")
-    p.add_argument("--device", choices=("gamepad", "keyboard"), default="gamepad", help="input device")
+    p.add_argument("--device", choices=("auto", "gamepad", "keyboard"), default="auto",
+                   help="input device; auto: the gamepad if one is plugged in, else the keyboard (the browser page's "
+                        "keys with the browser view)")
     p.add_argument("--viewer", choices=("auto", "native", "web", "none"), default="auto",
                    help="auto: native with a display, web (http://localhost:PORT/) without")
     p.add_argument("--port", type=int_in(0, 65535), default=0, help="web view port (0: first free from 8080)")

@@ -154,3 +154,23 @@ class ScriptedDevice(InputDevice):
         acts = tuple(self.actions[i]) if i < len(self.actions) else ()
         return InputSample(t=time.monotonic(), u=apply_stick(raw, self.stick), raw=raw, actions=acts,
                            connected=not (done and self.disconnect_at_end))
+
+
+KEY_AXES = {"up": (1, 1.0), "w": (1, 1.0), "down": (1, -1.0), "s": (1, -1.0),
+            "right": (0, 1.0), "d": (0, 1.0), "left": (0, -1.0), "a": (0, -1.0)}
+"""Keys that move the stick while held: key name -> (axis, direction). Every keyboard device uses these."""
+KEY_ACTIONS = {"tab": Action.TOGGLE, "m": Action.TOGGLE, "g": Action.GRIPPER, "space": Action.STOP,
+               "r": Action.RESET, "escape": Action.QUIT, "q": Action.QUIT}
+"""Keys that send an action when pressed."""
+KEY_HELP = "arrows/WASD move, Tab mode, G gripper, Space stop, R reset, Esc quit"
+
+
+def keys_to_stick(held: set[str] | frozenset[str]) -> np.ndarray:
+    """The raw stick (right, up) that the held keys of :data:`KEY_AXES` make: full deflection per axis."""
+    raw = np.zeros(2)
+    for key in held:
+        if key in KEY_AXES:
+            axis, sign = KEY_AXES[key]
+            raw[axis] += sign
+    return np.clip(raw, -1.0, 1.0)
+

@@ -14,9 +14,9 @@ START          button 7                    quit the session
 =============  ==========================  ===========================================
 
 Other pads, or the F310 on another OS or in D mode, number their controls differently: every index is a field of
-:class:`GamepadConfig`. Keyboard fallback (:class:`KeyboardDevice`, needs a desktop window): arrows or W/A/S/D
-move the stick to full deflection, Tab or M toggles, G opens/closes the gripper, Space is stop, R resets, Esc or
-Q quits.
+:class:`GamepadConfig`. Keyboard fallback (:class:`KeyboardDevice`, a small desktop window; without a desktop,
+:class:`ula.teleop.web.BrowserKeyboardDevice` reads the browser view's page): the keys of
+:data:`ula.teleop.devices.KEY_AXES` and :data:`ula.teleop.devices.KEY_ACTIONS`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,17 @@ import numpy as np
 
 from ula.errors import DeviceError
 from ula.settings import NonNegative, settings
-from ula.teleop.devices import Action, InputDevice, InputSample, StickConfig, apply_stick
+from ula.teleop.devices import (
+    KEY_ACTIONS,
+    KEY_AXES,
+    KEY_HELP,
+    Action,
+    InputDevice,
+    InputSample,
+    StickConfig,
+    apply_stick,
+    keys_to_stick,
+)
 
 
 def import_pygame(headless_ok: bool) -> Any:
@@ -109,7 +119,14 @@ class GamepadDevice(InputDevice):
             names = [self._pg.joystick.Joystick(i).get_name() for i in range(self._pg.joystick.get_count())]
             found = f"found: {', '.join(names)}" if names else "no joystick found"
             raise DeviceError(f"gamepad {self.config.name_contains or self.config.index} not available ({found}); "
-                              "plug one in, pick another with the device config, or use --device keyboard")
+                              "plug one in, pick another with the device config, or use --device keyboard (with the "
+                              "browser view, the page's keys)")
+
+    def available(self) -> bool:
+        """Whether the configured pad is plugged in now (without connecting to it)."""
+        self._pg = import_pygame(headless_ok=True)
+        self._pg.event.pump()
+        return self._open() is not None
 
     @property
     def joystick_name(self) -> str:
@@ -161,12 +178,6 @@ class KeyboardConfig:
     """Deadband and scaling of the key-made stick (keys give 0 or full deflection)."""
 
 
-_KEY_AXES = {"up": (1, 1.0), "w": (1, 1.0), "down": (1, -1.0), "s": (1, -1.0),
-             "right": (0, 1.0), "d": (0, 1.0), "left": (0, -1.0), "a": (0, -1.0)}
-_KEY_ACTIONS = {"tab": Action.TOGGLE, "m": Action.TOGGLE, "g": Action.GRIPPER, "space": Action.STOP,
-                "r": Action.RESET, "escape": Action.QUIT, "q": Action.QUIT}
-
-
 class KeyboardDevice(InputDevice):
     """Keys as a stick, in a small pygame window. Keys held when the window loses the focus are released."""
 
@@ -181,11 +192,11 @@ class KeyboardDevice(InputDevice):
     def connect(self) -> None:
         headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
         if headless and os.environ.get("SDL_VIDEODRIVER") != "dummy":
-            raise DeviceError("the keyboard device needs a desktop window (no DISPLAY here); use a gamepad, or "
-                              "run on a desktop")
+            raise DeviceError("the keyboard window needs a desktop (no DISPLAY here); use --viewer web, whose "
+                              "browser page takes the keys, or a gamepad")
         self._pg = import_pygame(headless_ok=False)
         self._pg.display.set_mode(self.config.window_size)
-        self._pg.display.set_caption("ula teleop: arrows/WASD move, Tab mode, G gripper, Space stop, Esc quit")
+        self._pg.display.set_caption(f"ula teleop: {KEY_HELP}")
         self._held.clear()
         self._open = True
 
@@ -201,15 +212,11 @@ class KeyboardDevice(InputDevice):
                 key = pg.key.name(ev.key)
                 if ev.type == pg.KEYUP:
                     self._held.discard(key)
-                elif key in _KEY_AXES:
+                elif key in KEY_AXES:
                     self._held.add(key)
-                elif key in _KEY_ACTIONS:
-                    actions.append(_KEY_ACTIONS[key])
-        raw = np.zeros(2)
-        for key in self._held:
-            axis, sign = _KEY_AXES[key]
-            raw[axis] += sign
-        raw = np.clip(raw, -1.0, 1.0)
+                elif key in KEY_ACTIONS:
+                    actions.append(KEY_ACTIONS[key])
+        raw = keys_to_stick(self._held)
         return InputSample(t=time.monotonic(), u=apply_stick(raw, self.config.stick), raw=raw,
                            actions=tuple(actions), connected=self._open)
 

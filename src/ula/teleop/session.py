@@ -18,7 +18,7 @@ from ula.errors import ConfigError
 from ula.latent import load_decoder
 from ula.settings import PositiveFloat, Seed, settings
 from ula.teleop.backend import SimBackend
-from ula.teleop.devices import InputDevice, StickConfig
+from ula.teleop.devices import KEY_HELP, InputDevice, StickConfig
 from ula.teleop.ee_control import EEConfig, EndEffectorMapping
 from ula.teleop.gamepad import GamepadConfig, GamepadDevice, KeyboardConfig, KeyboardDevice
 from ula.teleop.loop import SessionResult, TeleopConfig, run_session
@@ -27,7 +27,7 @@ from ula.teleop.session_log import SessionLog, session_path
 from ula.teleop.viewers import Viewer, make_viewer
 
 MODES = ("latent", "end-effector")
-DEVICES = ("gamepad", "keyboard")
+DEVICES = ("auto", "gamepad", "keyboard")
 VIEWERS = ("auto", "native", "web", "none")
 
 
@@ -42,8 +42,9 @@ class SessionConfig:
     decoders: tuple[Path, ...] = ()
     """Decoder files (.pt or exported .onnx) for latent mode; the toggle button steps through them. None given:
     the decoder that ships with ula for a built-in task (:mod:`ula.decoders`)."""
-    device: str = "gamepad"
-    """"gamepad" (any SDL joystick) or "keyboard" (needs a desktop window)."""
+    device: str = "auto"
+    """"gamepad" (any SDL joystick), "keyboard" (the browser page's keys with the web viewer, a small desktop
+    window's otherwise), or "auto" (the gamepad if one is plugged in, else the keyboard)."""
     viewer: str = "auto"
     """"native" (MuJoCo desktop viewer), "web" (browser page on 127.0.0.1), "none", or "auto" (native with a
     display, web without)."""
@@ -85,13 +86,19 @@ class SessionConfig:
         return (shipped,)
 
 
-def make_device(config: SessionConfig) -> InputDevice:
-    """The input device a session config names (not yet connected)."""
-    if config.device == "keyboard":
-        return KeyboardDevice(KeyboardConfig(stick=config.stick))
+def make_device(config: SessionConfig, viewer: Viewer | None = None) -> InputDevice:
+    """The input device a session config names (not yet connected); "auto" is the gamepad if one is plugged in.
+    The keyboard is the browser page's with the browser view, a desktop window's otherwise."""
     from dataclasses import replace
 
-    return GamepadDevice(replace(config.gamepad, stick=config.stick))
+    gamepad = GamepadDevice(replace(config.gamepad, stick=config.stick))
+    if config.device == "gamepad" or config.device == "auto" and gamepad.available():
+        return gamepad
+    if viewer is not None and viewer.name == "web":
+        from ula.teleop.web import BrowserKeyboardDevice
+
+        return BrowserKeyboardDevice(viewer, config.stick)
+    return KeyboardDevice(KeyboardConfig(stick=config.stick))
 
 
 def make_mapping(config: SessionConfig, backend: SimBackend) -> Mapping:
@@ -127,8 +134,8 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
                     max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
     backend = SimBackend(env, config.reset_options, seed=config.seed)
     mapping = make_mapping(config, backend)
-    device = make_device(config)
     viewer: Viewer = make_viewer(resolve_viewer(config.viewer), fps=config.viewer_fps, port=config.port)
+    device = make_device(config, viewer)
     log = None
     try:
         device.connect()
@@ -139,8 +146,9 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
             path = session_path(config.log_dir, config.env.lower().replace("/", "-"), mapping.kind)
             log = SessionLog(path, _header(config, env_id, mapping, device))
             announce(f"teleop: logging to {path}")
-        announce(f"teleop: {env_id}, {mapping.kind} ({', '.join(mapping.modes)}), {device.name}; "
-                 "stick moves, RB toggles, A gripper, B stop, BACK reset, START quits")
+        controls = (f"{KEY_HELP} (click the page first)" if device.name == "browser keyboard" else KEY_HELP
+                    if device.name == "keyboard" else "stick moves, RB toggles, A gripper, B stop, BACK reset, START quits")
+        announce(f"teleop: {env_id}, {mapping.kind} ({', '.join(mapping.modes)}), {device.name}; {controls}")
         return run_session(backend, device, mapping, viewer, config.loop, log)
     finally:
         if log is not None:

@@ -18,7 +18,8 @@ from typing import Any
 
 import mujoco
 
-from ula.errors import ViewerError
+from ula.errors import DeviceError, ViewerError
+from ula.teleop.devices import KEY_ACTIONS, KEY_AXES, InputDevice, InputSample, StickConfig, apply_stick, keys_to_stick
 from ula.teleop.viewers import Overlay, Viewer
 
 LOOPBACK = "127.0.0.1"
@@ -77,13 +78,51 @@ class OverlaySnapshot(_messages.Snapshot):
     overlay: Overlay = dataclasses.field(default_factory=Overlay)
 
 
+_IMGUI_KEYS = {"up": "UpArrow", "down": "DownArrow", "left": "LeftArrow", "right": "RightArrow", "tab": "Tab",
+               "space": "Space", "escape": "Escape"}
+"""imgui's names of the keys whose names differ from the devices' (the letters are the same, upper case)."""
+
+
+class BrowserKeys:
+    """The keys of the browser page, as the viewer thread last saw them (thread-safe).
+
+    ``held``: keys of :data:`ula.teleop.devices.KEY_AXES` down in the latest UI frame; ``pressed``: presses of
+    :data:`ula.teleop.devices.KEY_ACTIONS` since the last :meth:`take`; ``t``: when the latest UI frame came
+    (``time.monotonic()``; None before a browser connected): a page that closes or freezes stops sending frames,
+    so the readings go stale and the loop's watchdog stops the arm.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._held: frozenset[str] = frozenset()
+        self._pressed: list[str] = []
+        self._t: float | None = None
+        self._keys = {name: getattr(imgui.Key, _IMGUI_KEYS.get(name, name.upper()))
+                      for name in (*KEY_AXES, *KEY_ACTIONS)}
+
+    def poll(self) -> None:
+        """Read imgui's key state (call inside a UI frame, on the viewer thread)."""
+        held = frozenset(n for n in KEY_AXES if imgui.IsKeyDown(self._keys[n]))
+        pressed = [n for n in KEY_ACTIONS if imgui.IsKeyPressed(self._keys[n], False)]
+        with self._lock:
+            self._held, self._t = held, time.monotonic()
+            self._pressed += pressed
+
+    def take(self) -> tuple[frozenset[str], list[str], float | None]:
+        """(held keys, presses since the previous call, time of the latest frame)."""
+        with self._lock:
+            pressed, self._pressed = self._pressed, []
+            return self._held, pressed, self._t
+
+
 class _OverlayPlugin(_plugin.ViewerPlugin):
-    """Viewer-side: draws the overlay window and frames the camera on the arm."""
+    """Viewer-side: draws the overlay window, frames the camera on the arm, and reads the page's keys."""
 
     def __init__(self, ready: threading.Event) -> None:
         self._ready = ready
         self.overlay = Overlay()
         self.address: tuple[str, int] | None = None
+        self.keys = BrowserKeys()
 
     @_messages.handler
     def on_init(self, event: _viewer_protocol.ViewerInitEvent) -> None:
@@ -103,6 +142,7 @@ class _OverlayPlugin(_plugin.ViewerPlugin):
 
     @_messages.handler
     def on_gui(self, event: _messages.BuildGuiEvent) -> None:
+        self.keys.poll()
         imgui.SetNextWindowPos(imgui.Vec2(12, 12))
         imgui.SetNextWindowBgAlpha(0.65)
         flags = (int(imgui.WindowFlags.NoDecoration) | int(imgui.WindowFlags.AlwaysAutoResize)
@@ -159,6 +199,13 @@ class WebView(Viewer):
     def url(self) -> str:
         return f"http://localhost:{self.address[1]}/"
 
+    @property
+    def keys(self) -> BrowserKeys:
+        """The page's keyboard (after :meth:`open`)."""
+        if self._plugin is None:
+            raise ViewerError("the browser view is not open")
+        return self._plugin.keys
+
     def _show(self, overlay: Overlay) -> None:
         self._handle.send_to_viewer(OverlaySnapshot(overlay=overlay))
         self._handle.sync(self.model, self.data)
@@ -170,3 +217,35 @@ class WebView(Viewer):
         if self._handle is not None:
             handle, self._handle = self._handle, None
             handle.close()
+
+
+class BrowserKeyboardDevice(InputDevice):
+    """Keys pressed in the browser view's page as a stick, for a machine with neither a gamepad nor a desktop:
+    the same keys as :class:`ula.teleop.gamepad.KeyboardDevice`. Click the page once so it has the focus.
+
+    A reading's time is that of the page's latest frame, so a closed or frozen page stops the arm (watchdog).
+
+    Args:
+        view: the session's browser view (opened before the first :meth:`read`).
+        stick: deadband and scaling of the key-made stick.
+    """
+
+    name = "browser keyboard"
+
+    def __init__(self, view: WebView, stick: StickConfig | None = None) -> None:
+        self.view = view
+        self.stick = stick or StickConfig()
+
+    def connect(self) -> None:
+        if not isinstance(self.view, WebView):
+            raise DeviceError("browser keys need the browser view (--viewer web)")
+
+    def read(self) -> InputSample:
+        held, pressed, t = self.view.keys.take()
+        raw = keys_to_stick(held)
+        return InputSample(t=-float("inf") if t is None else t, u=apply_stick(raw, self.stick), raw=raw,
+                           actions=tuple(KEY_ACTIONS[k] for k in pressed), connected=self.view.is_running())
+
+    def close(self) -> None:
+        pass
+
