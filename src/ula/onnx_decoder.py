@@ -13,6 +13,7 @@ Needs the optional extra ``pip install -e ".[onnx]"`` (onnx, onnxscript for torc
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import logging
@@ -48,37 +49,51 @@ def _require(module: str) -> Any:
 
 
 class _Graph(nn.Module):
-    """:meth:`ula.latent.Decoder.__call__` as torch operations that export to ONNX."""
+    """:meth:`ula.latent.Decoder.__call__` as few torch operations as export to ONNX (each ONNX node costs a
+    microsecond or two per call): the stick-range mapping and the state normalisation are folded into the first
+    layer's weights, the action de-normalisation into the last layer's, and one test ``x * 0 == 0`` finds every
+    NaN and inf. The export check compares the result with the decoder itself."""
 
     def __init__(self, decoder: Decoder) -> None:
         super().__init__()
-        meta = decoder.meta
-        self.net = decoder.net
-        f64 = torch.float64
+        meta, d = decoder.meta, decoder.latent_dim
+        n = len(decoder.layout.names)
 
-        def buffer(name: str, value: Any, dtype: torch.dtype = f64) -> None:
-            self.register_buffer(name, torch.as_tensor(np.asarray(value, dtype=np.float64), dtype=dtype))
+        def f64(value: Any) -> torch.Tensor:
+            return torch.as_tensor(np.asarray(value, dtype=np.float64))
 
-        buffer("z_center", meta.get("z_center", np.zeros(decoder.latent_dim)))
-        buffer("z_half", meta.get("z_half_range", np.ones(decoder.latent_dim)))
-        buffer("s_mean", meta["s_mean"], torch.float32)
-        buffer("s_std", meta["s_std"], torch.float32)
-        buffer("a_mean", meta["a_mean"])
-        buffer("a_std", meta["a_std"])
-        buffer("qd_limit", decoder.qd_limit)
-        buffer("deadband", decoder.deadband)
+        layers = [copy.deepcopy(m) for m in decoder.net.decoder]
+        first, last = layers[0], layers[-1]
+        s_std = f64(meta["s_std"])
+        scale = torch.cat([f64(meta.get("z_half_range", np.ones(d))), 1.0 / s_std])
+        shift = torch.cat([f64(meta.get("z_center", np.zeros(d))), -f64(meta["s_mean"]) / s_std])
+        a_std, a_mean = f64(meta["a_std"]), f64(meta["a_mean"])
+        with torch.no_grad():
+            w, b = first.weight.double(), first.bias.double()
+            first.weight.copy_(w * scale)
+            first.bias.copy_(b + w @ shift)
+            w, b = last.weight.double(), last.bias.double()
+            last.weight.copy_(w * a_std[:, None])
+            last.bias.copy_(b * a_std + a_mean)
+        self.mlp = nn.Sequential(*layers).eval()
+        inf = float("inf")
+        self.register_buffer("x_low", torch.cat([torch.full((d,), -1.0), torch.full((n,), -inf)]).double())
+        self.register_buffer("x_high", torch.cat([torch.full((d,), 1.0), torch.full((n,), inf)]).double())
+        self.register_buffer("z_mask", torch.cat([torch.ones(d), torch.zeros(n)]).double())
+        self.register_buffer("qd_limit", f64(decoder.qd_limit))
+        self.deadband_sq = float(decoder.deadband) ** 2
 
     def forward(self, z: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        finite = torch.isfinite(z).all(dim=1) & torch.isfinite(state).all(dim=1)
-        z = torch.clamp(torch.where(torch.isfinite(z), z, torch.zeros_like(z)), -1.0, 1.0)
-        latent = (self.z_center + z * self.z_half).to(torch.float32)
-        s = torch.where(torch.isfinite(state), state, torch.zeros_like(state)).to(torch.float32)
-        out = self.net((s - self.s_mean) / self.s_std, latent)
-        a = out.to(torch.float64) * self.a_std + self.a_mean
-        a = torch.where(torch.isfinite(a), a, torch.zeros_like(a))
+        x = torch.cat([z, state], dim=1)
+        x0 = x * 0.0  # NaN exactly where x is NaN or inf
+        row_finite = x0.sum(dim=1) == 0.0
+        x = torch.where(x0 == 0.0, x, 0.0)
+        x = torch.minimum(torch.maximum(x, self.x_low), self.x_high)  # z clipped to [-1, 1]
+        a = self.mlp(x.to(torch.float32)).to(torch.float64)
+        a = torch.where(a * 0.0 == 0.0, a, 0.0)
         a = torch.minimum(torch.maximum(a, -self.qd_limit), self.qd_limit)
-        stop = ~finite | (torch.linalg.vector_norm(z, dim=1) <= self.deadband)
-        return torch.where(stop[:, None], torch.zeros_like(a), a)
+        moving = row_finite & ((x * x) @ self.z_mask > self.deadband_sq)
+        return torch.where(moving[:, None], a, 0.0)
 
 
 def _metadata(decoder: Decoder, source: Path | None) -> dict[str, Any]:
