@@ -320,7 +320,7 @@ def test_no_gamepad(capsys, tmp_path, monkeypatch):
 def test_no_display_for_the_native_viewer(monkeypatch, opening_env):
     """(The command checks the gamepad first; with one plugged in, this is what a headless machine answers.)"""
     from ula.errors import ViewerError
-    from ula.teleop.viewers import make_viewer
+    from ula.teleop.session import make_viewer
 
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)

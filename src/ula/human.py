@@ -119,9 +119,7 @@ class SimulatedHuman:
         self._scratch = [mujoco.MjData(env.model) for _ in range(config.threads)]
         self._probe = mujoco.MjData(env.model)
         self._err = slice(env.layout.error_slice[0] - 7, env.layout.error_slice[1] - 7)
-        # Full-physics state vectors are (time, qpos, qvel, act, ...): where the arm's joints and set-points are.
-        self._state_q = 1 + env._arm_qpos
-        self._state_act = 1 + env.model.nq + env.model.nv + env._arm_act
+        self._state_q, self._state_act = env.physics_state_indices()
         self.reset()
 
     def close(self) -> None:

@@ -242,6 +242,11 @@ class PandaTaskEnv(gym.Env):
         mujoco.mj_getState(self.model, self.data, state, spec)
         return state
 
+    def physics_state_indices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where the arm's 7 joint positions and its 7 servo set-points sit in a :meth:`physics_state` vector
+        (time, qpos, qvel, act, ...), for code that steps copies of the state without an env."""
+        return 1 + self._arm_qpos, 1 + self.model.nq + self.model.nv + self._arm_act
+
     def render(self):
         """An RGB frame of the overview camera. MuJoCo fixes its OpenGL backend when it is imported, from
         ``MUJOCO_GL``; ula leaves that variable to the user, and says so where the default cannot work."""

@@ -20,9 +20,9 @@ _EXPORTS = {
     "mappings": ("LatentMapping", "Mapping"),
     "metrics": ("SessionMetrics", "format_table", "metrics_of_logs", "session_metrics"),
     "safety": ("SafetyConfig", "SafetyLayer", "Watchdog"),
-    "session": ("SessionConfig", "teleop"),
+    "session": ("SessionConfig", "make_viewer", "teleop"),
     "session_log": ("SessionLog", "read_log"),
-    "viewers": ("NativeViewer", "Overlay", "Viewer", "make_viewer"),
+    "viewers": ("NativeViewer", "Overlay", "Viewer"),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = [

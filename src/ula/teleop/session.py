@@ -14,7 +14,7 @@ from pydantic import Field
 
 from ula import envs
 from ula.decoders import bundled
-from ula.errors import ConfigError
+from ula.errors import ConfigError, ViewerError
 from ula.latent import load_decoder
 from ula.settings import PositiveFloat, Seed, settings
 from ula.teleop.backend import SimBackend
@@ -24,7 +24,7 @@ from ula.teleop.gamepad import GamepadConfig, GamepadDevice, KeyboardConfig, Key
 from ula.teleop.loop import SessionResult, TeleopConfig, run_session
 from ula.teleop.mappings import LatentMapping, Mapping
 from ula.teleop.session_log import SessionLog, session_path
-from ula.teleop.viewers import Viewer, make_viewer
+from ula.teleop.viewers import NativeViewer, Viewer
 
 MODES = ("latent", "end-effector")
 DEVICES = ("auto", "gamepad", "keyboard")
@@ -108,6 +108,19 @@ def make_mapping(config: SessionConfig, backend: SimBackend) -> Mapping:
     files = config.decoder_files(backend.env_id)
     decoders = [load_decoder(p, backend.env_id, backend.layout) for p in files]
     return LatentMapping(decoders, backend.env_id, backend.layout, names=[Path(p).stem for p in files])
+
+
+def make_viewer(kind: str, fps: float = 30.0, port: int = 0) -> Viewer:
+    """A viewer by name: "none", "native" or "web" (browser page on 127.0.0.1, ``port`` 0 = first free)."""
+    if kind == "none":
+        return Viewer(fps)
+    if kind == "native":
+        return NativeViewer(fps)
+    if kind == "web":
+        from ula.teleop.web import WebView
+
+        return WebView(fps=fps, port=port)
+    raise ViewerError(f"unknown viewer '{kind}'; choose none, native or web")
 
 
 def resolve_viewer(kind: str) -> str:

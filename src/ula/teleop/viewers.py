@@ -127,16 +127,3 @@ class NativeViewer(Viewer):
         if handle is not None:
             handle.close()
             self._handle = None
-
-
-def make_viewer(kind: str, fps: float = 30.0, port: int = 0) -> Viewer:
-    """A viewer by name: "none", "native" or "web" (browser page on 127.0.0.1, ``port`` 0 = first free)."""
-    if kind == "none":
-        return Viewer(fps)
-    if kind == "native":
-        return NativeViewer(fps)
-    if kind == "web":
-        from ula.teleop.web import WebView
-
-        return WebView(fps=fps, port=port)
-    raise ViewerError(f"unknown viewer '{kind}'; choose none, native or web")
