@@ -13,16 +13,21 @@ from hypothesis.strategies import floats as st_floats
 from hypothesis.strategies import sampled_from as st_sampled
 
 from ula import envs
-from ula.envs import robot
+from ula.envs import arm, robot
 from ula.errors import ArtifactError, ConfigError
 from ula.teleop.backend import SimBackend
 from ula.teleop.devices import InputSample, StickConfig, apply_stick
-from ula.teleop.ee_control import EEConfig, EndEffectorMapping, stick_to_twist, twist_to_joint_velocity
+from ula.teleop.ee_control import EEConfig, EndEffectorMapping, stick_to_twist
 from ula.teleop.metrics import format_table, metrics_of_logs, session_metrics
 from ula.teleop.safety import SafetyConfig, SafetyLayer, Watchdog
 from ula.teleop.session_log import SessionLog, read_log
 
 DT = 0.02
+
+
+def _twist_to_qd(jac, twist, q, cfg: EEConfig):
+    """The end-effector baseline's resolved rate with its settings."""
+    return arm.twist_to_joint_velocity(jac, twist, q, cfg.dt, cfg.damping, cfg.limit_margin)
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +86,7 @@ def test_workspace_box_blocks_outward_motion_only(backend):
     st = backend.state()
     lo = st.ee - np.array([0.3, 0.3, 0.001])  # floor 1 mm below the hand
     layer = SafetyLayer(SafetyConfig(workspace_min=tuple(lo), workspace_max=tuple(st.ee + 0.3)))
-    down = twist_to_joint_velocity(st.jac, np.array([0.05, 0.0, -0.2, 0, 0, 0]), st.q, EEConfig())
+    down = _twist_to_qd(st.jac, np.array([0.05, 0.0, -0.2, 0, 0, 0]), st.q, EEConfig())
     for _ in range(30):  # let the acceleration ramp settle
         out, acted = layer.filter(down, st.q, st.ee, st.jac[:3], DT)
     v = st.jac[:3] @ out
@@ -200,7 +205,7 @@ def test_end_effector_modes_move_the_hand_as_documented(backend):
                             ("angular", (1.0, 0.0), [0, 0, 0, 0.5, 0, 0])):
         twist = stick_to_twist(np.array(u), mode, cfg)
         assert np.allclose(twist, expect)
-        qd = twist_to_joint_velocity(st.jac, twist, st.q, cfg)
+        qd = _twist_to_qd(st.jac, twist, st.q, cfg)
         assert np.allclose(st.jac @ qd, twist, atol=0.01)  # damping costs a little accuracy
     mapping = EndEffectorMapping()
     assert [mapping.toggle() for _ in range(3)] == ["linear-z", "angular", "linear-xy"]
@@ -225,7 +230,7 @@ def test_end_effector_locks_a_joint_at_its_limit(backend):
     q = st.q.copy()
     q[3] = robot.Q_MAX[3] - 0.01
     twist = np.array([0.1, 0.0, 0.0, 0, 0, 0])
-    qd = twist_to_joint_velocity(st.jac, twist, q, EEConfig())
+    qd = _twist_to_qd(st.jac, twist, q, EEConfig())
     assert not (q[3] + qd[3] * 0.1 > robot.Q_MAX[3] - 0.05 and qd[3] > 0)
 
 

@@ -2,7 +2,7 @@
 
 See docs/demonstrations.md. The entry point is :func:`collect_demos`; the parts are
 :mod:`ula.demos.tasks` (waypoints per environment), :mod:`ula.demos.participants` (how each simulated person
-moves the arm) and :mod:`ula.demos.control` (kinematics).
+moves the arm); the kinematics are :mod:`ula.envs.arm`'s.
 """
 
 from ula.demos.collect import (

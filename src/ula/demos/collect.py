@@ -19,9 +19,9 @@ import numpy as np
 
 from ula import envs
 from ula.data import Dataset
-from ula.demos.control import ArmKinematics, rotation_error
 from ula.demos.participants import kinesthetic_participants, teleop_participants
 from ula.demos.tasks import SCRIPTS
+from ula.envs.arm import ArmKinematics, rotation_error
 from ula.errors import ConfigError
 
 KINDS = ("teleop", "kinesthetic")

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from ula.demos.control import ArmKinematics, Pose, rotation_error
 from ula.demos.tasks import Phase
 from ula.envs import robot
+from ula.envs.arm import ArmKinematics, Pose, rotation_error
 
 MODES = ("xy", "z", "rot")
 

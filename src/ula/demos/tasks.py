@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ula.demos.control import ArmKinematics, Pose, rot_axis, rot_z
 from ula.envs import PandaTaskEnv, pushing
+from ula.envs.arm import ArmKinematics, Pose, rot_axis, rot_z
 
 UP = np.array([0.0, 0.0, 1.0])
 

@@ -136,37 +136,3 @@ class Servo:
         lead = command * self.kv / self.kp
         band = self.force_max / self.kp
         return np.clip(setpoint, q + np.minimum(lead, 0.0) - band, q + np.maximum(lead, 0.0) + band)
-
-
-def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float, damping: float,
-                            margin: float) -> np.ndarray:
-    """Joint velocities that realise an end-effector twist with the damped pseudo-inverse, limits respected.
-
-    Joints that would enter their limit margin within ``dt`` are locked and the others solve again, so the hand
-    keeps its direction while a joint rests at its limit.
-
-    Args:
-        jac: (6, 7) end-effector Jacobian, linear rows first.
-        twist: (6,) desired hand twist [vx, vy, vz (m/s), wx, wy, wz (rad/s)].
-        q: (7,) joint positions, rad.
-        dt: look-ahead for the limit check (one control period), s.
-        damping: damping of the pseudo-inverse (lambda in J^T (J J^T + lambda^2 I)^-1).
-        margin: distance from a joint limit at which a joint is locked, rad.
-
-    Returns:
-        (7,) joint velocities, rad/s (all zero if every joint would be locked).
-    """
-    active = np.ones(N_JOINTS, dtype=bool)
-    qd = np.zeros(N_JOINTS)
-    for _ in range(N_JOINTS):
-        ja = jac[:, active]
-        qd = np.zeros(N_JOINTS)
-        qd[active] = ja.T @ np.linalg.solve(ja @ ja.T + damping**2 * np.eye(len(ja)), twist)
-        nxt = q + qd * dt
-        hits = active & (((nxt > Q_MAX - margin) & (qd > 0)) | ((nxt < Q_MIN + margin) & (qd < 0)))
-        if not hits.any():
-            break
-        active &= ~hits
-        if not active.any():
-            return np.zeros(N_JOINTS)
-    return qd

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from ula.envs import PandaTaskEnv, robot
+from ula.envs.arm import ArmKinematics
 
 
 @dataclass(frozen=True)
@@ -92,10 +93,7 @@ class SimBackend(RobotBackend):
         self.model: mujoco.MjModel = env.model
         self.data: mujoco.MjData = env.data
         self.reset_options = dict(reset_options or {})
-        self._ee = self.model.site("ee").id
-        self._dofs = np.array([self.model.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
-        self._jp = np.zeros((3, self.model.nv))
-        self._jr = np.zeros((3, self.model.nv))
+        self._arm = ArmKinematics(env)
         self._seed = seed
         self.reset()
 
@@ -105,12 +103,11 @@ class SimBackend(RobotBackend):
         return float(self.model.opt.timestep)
 
     def state(self) -> RobotState:
-        d = self.data
-        mujoco.mj_jacSite(self.model, d, self._jp, self._jr, self._ee)
-        jac = np.vstack([self._jp[:, self._dofs], self._jr[:, self._dofs]])
-        return RobotState(time=float(d.time), q=self.env.joint_positions(), qd=d.qvel[self._dofs].copy(),
-                          ee=d.site_xpos[self._ee].copy(), ee_rot=d.site_xmat[self._ee].reshape(3, 3).copy(),
-                          jac=jac, obs=self.env.observation(), gripper_open=self.env.gripper_open)
+        arm = self._arm
+        ee, ee_rot = arm.pose()
+        return RobotState(time=float(self.data.time), q=self.env.joint_positions(),
+                          qd=self.data.qvel[arm.dofs].copy(), ee=ee, ee_rot=ee_rot, jac=arm.jacobian(),
+                          obs=self.env.observation(), gripper_open=self.env.gripper_open)
 
     def send(self, qd: np.ndarray) -> None:
         self.env.apply_command(qd)

@@ -11,9 +11,9 @@ angular       pitch about the base y axis                 roll about the base x 
 ============  ==========================================  ================================================
 
 Each twist (linear m/s, angular rad/s, base frame, about the end-effector point) becomes joint velocities with
-a damped pseudo-inverse of the Jacobian of site "ee" (``mujoco.mj_jacSite``). Joints that would move into their
-limit margin within one period are locked and the rest solve again, so the hand keeps its direction while a
-joint rests at its limit. The safety layer still checks the result.
+a damped pseudo-inverse of the Jacobian of site "ee" (:func:`ula.envs.arm.twist_to_joint_velocity`). Joints that
+would move into their limit margin within one period are locked and the rest solve again, so the hand keeps its
+direction while a joint rests at its limit. The safety layer still checks the result.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ula.envs import robot
+from ula.envs.arm import twist_to_joint_velocity
 from ula.errors import ConfigError
 from ula.settings import NonNegativeFloat, PositiveFloat, settings
 from ula.teleop.backend import RobotState
@@ -59,18 +60,6 @@ def stick_to_twist(u: np.ndarray, mode: str, config: EEConfig) -> np.ndarray:
     raise ConfigError(f"unknown end-effector mode '{mode}'; modes: {', '.join(EE_MODES)}")
 
 
-def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, config: EEConfig) -> np.ndarray:
-    """Joint velocities (7,) rad/s that realise ``twist`` with the damped pseudo-inverse, limits respected.
-
-    Args:
-        jac: (6, 7) end-effector Jacobian (linear rows first).
-        twist: (6,) desired hand twist (m/s, rad/s).
-        q: (7,) joint positions, rad.
-        config: damping, limit margin and look-ahead.
-    """
-    return robot.twist_to_joint_velocity(jac, twist, q, config.dt, config.damping, config.limit_margin)
-
-
 class EndEffectorMapping(Mapping):
     """End-effector velocity control (the paper's baseline); modes :data:`EE_MODES`."""
 
@@ -84,5 +73,6 @@ class EndEffectorMapping(Mapping):
     def command(self, u: np.ndarray, state: RobotState) -> np.ndarray:
         if not np.any(u):
             return np.zeros(robot.N_JOINTS)
-        return twist_to_joint_velocity(state.jac, stick_to_twist(u, self.mode_name, self.config), state.q,
-                                       self.config)
+        cfg = self.config
+        return twist_to_joint_velocity(state.jac, stick_to_twist(u, self.mode_name, cfg), state.q, cfg.dt,
+                                       cfg.damping, cfg.limit_margin)

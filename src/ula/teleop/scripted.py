@@ -11,44 +11,22 @@ from __future__ import annotations
 
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from ula.data import Dataset
 from ula.envs import OpeningEnv, robot
+from ula.envs.arm import ArmKinematics
 from ula.latent import Decoder, LatentConfig, train
 
 PLACEMENT = {"x": 0.66, "y": 0.0, "yaw": 0.0}  # cabinet straight ahead of the robot
 
 
 def hand_ik(env: OpeningEnv, target: np.ndarray, q0: np.ndarray = robot.HOME_Q, iters: int = 200) -> np.ndarray:
-    """Joint positions (7,) rad that put the fingertips at ``target`` (m) with the home pose's orientation.
-
-    Damped least squares on a scratch copy of the env's data; the env itself is not changed.
-    """
-    m = env.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = env.data.qpos
-    ee = m.site("ee").id
-    qadr = np.array([m.joint(n).qposadr[0] for n in robot.JOINT_NAMES])
-    dofs = np.array([m.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
-    d.qpos[qadr] = robot.HOME_Q
-    mujoco.mj_kinematics(m, d)
-    rot0 = d.site_xmat[ee].reshape(3, 3).copy()
-    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-    q = np.array(q0, dtype=np.float64)
-    for _ in range(iters):
-        d.qpos[qadr] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        rot = d.site_xmat[ee].reshape(3, 3)
-        err = np.concatenate([target - d.site_xpos[ee], 0.5 * sum(np.cross(rot[:, i], rot0[:, i]) for i in range(3))])
-        if np.linalg.norm(err) < 1e-6:
-            break
-        mujoco.mj_jacSite(m, d, jp, jr, ee)
-        jac = np.vstack([jp[:, dofs], jr[:, dofs]])
-        q = np.clip(q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err), robot.Q_MIN, robot.Q_MAX)
-    return q
+    """Joint positions (7,) rad that put the fingertips at ``target`` (m) with the home pose's orientation
+    (:meth:`ula.envs.arm.ArmKinematics.ik` on a scratch copy of the env's data; the env itself is not changed)."""
+    arm = ArmKinematics(env)
+    return arm.ik((np.asarray(target, dtype=np.float64), arm.home_rot), q0, np.ones(robot.N_JOINTS), robot.HOME_Q,
+                  posture_gain=0.0, iters=iters)
 
 
 def hooked_reset(env: OpeningEnv, opening: float) -> dict[str, Any]:
@@ -76,16 +54,13 @@ def drawer_dataset(n_episodes: int = 8, steps: int = 25, speed: float = 0.08, se
     """
     rng = np.random.default_rng(seed)
     env = OpeningEnv()
-    ee = env.model.site("ee").id
-    dofs = np.array([env.model.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
-    jp, jr = np.zeros((3, env.model.nv)), np.zeros((3, env.model.nv))
+    arm = ArmKinematics(env)
     obs_l, act_l, nxt_l, ep_l = [], [], [], []
     for ep in range(n_episodes):
         obs, _ = env.reset(seed=seed + ep, options=hooked_reset(env, float(rng.uniform(0.05, 0.2))))
         v = float(rng.uniform(0.3, 1.0)) * speed * (1.0 if ep % 2 else -1.0)
         for _ in range(steps):
-            mujoco.mj_jacSite(env.model, env.data, jp, jr, ee)
-            jac = np.vstack([jp[:, dofs], jr[:, dofs]])
+            jac = arm.jacobian()
             a = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), np.array([v, 0, 0, 0, 0, 0]))
             nxt, *_ = env.step(a)
             obs_l.append(obs), act_l.append(a), nxt_l.append(nxt), ep_l.append(ep)

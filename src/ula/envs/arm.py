@@ -1,7 +1,9 @@
-"""Arm kinematics shared by the demonstrators: end-effector pose, Jacobian, resolved-rate and weighted IK.
+"""The arm's kinematics, in one place for everything that moves the hand: end-effector pose, Jacobian,
+resolved-rate control (twist -> joint velocities within the limits) and weighted IK.
 
-Every function reads the arm through the env's own model; inverse kinematics runs on a scratch ``MjData`` so
-the simulated state is never disturbed.
+Used by the demonstrators (:mod:`ula.demos`), the teleoperation backend and its end-effector baseline
+(:mod:`ula.teleop`) and the scripted drawer decoder. Every query reads the arm through the env's own model;
+forward and inverse kinematics run on a scratch ``MjData`` so the simulated state is never disturbed.
 """
 
 from __future__ import annotations
@@ -9,7 +11,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ula.envs import PandaTaskEnv, robot
+from ula.envs import robot
+from ula.envs.base import PandaTaskEnv
 
 Pose = tuple[np.ndarray, np.ndarray]
 """(position (3,) m, rotation (3, 3)) of the end-effector site "ee" in the world frame."""
@@ -37,6 +40,40 @@ def rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
     mat = np.zeros(9)
     mujoco.mju_quat2Mat(mat, quat)
     return mat.reshape(3, 3)
+
+
+def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float, damping: float,
+                            margin: float) -> np.ndarray:
+    """Joint velocities that realise an end-effector twist with the damped pseudo-inverse, limits respected.
+
+    Joints that would enter their limit margin within ``dt`` are locked and the others solve again, so the hand
+    keeps its direction while a joint rests at its limit.
+
+    Args:
+        jac: (6, 7) end-effector Jacobian, linear rows first.
+        twist: (6,) desired hand twist [vx, vy, vz (m/s), wx, wy, wz (rad/s)].
+        q: (7,) joint positions, rad.
+        dt: look-ahead for the limit check (one control period), s.
+        damping: damping of the pseudo-inverse (lambda in J^T (J J^T + lambda^2 I)^-1).
+        margin: distance from a joint limit at which a joint is locked, rad.
+
+    Returns:
+        (7,) joint velocities, rad/s (all zero if every joint would be locked).
+    """
+    active = np.ones(robot.N_JOINTS, dtype=bool)
+    qd = np.zeros(robot.N_JOINTS)
+    for _ in range(robot.N_JOINTS):
+        ja = jac[:, active]
+        qd = np.zeros(robot.N_JOINTS)
+        qd[active] = ja.T @ np.linalg.solve(ja @ ja.T + damping**2 * np.eye(len(ja)), twist)
+        nxt = q + qd * dt
+        hits = active & (((nxt > robot.Q_MAX - margin) & (qd > 0)) | ((nxt < robot.Q_MIN + margin) & (qd < 0)))
+        if not hits.any():
+            break
+        active &= ~hits
+        if not active.any():
+            return np.zeros(robot.N_JOINTS)
+    return qd
 
 
 class ArmKinematics:
@@ -82,7 +119,7 @@ class ArmKinematics:
         Joints that would enter their limit margin within one control period are locked and the rest solve
         again (a joystick user's hand keeps its direction while a joint rests at its limit).
         """
-        return robot.twist_to_joint_velocity(self.jacobian(), twist, self.env.joint_positions(),
+        return twist_to_joint_velocity(self.jacobian(), twist, self.env.joint_positions(),
                                              self.env.control_dt, damping, margin)
 
     def ik(self, target: Pose, q0: np.ndarray, weights: np.ndarray, posture: np.ndarray,
