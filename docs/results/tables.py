@@ -3,7 +3,8 @@
     python docs/results/tables.py docs/results/default
 
 The environment table (per environment: Ours' and the ablation's mean final error over seeds, episodes within
-tolerance, the share of dataset steps that move the object, wall time) and Opening's per-seed table.
+tolerance, the share of dataset steps that move the object, wall time), the same decoders with the greedy
+simulated human (``ENV_sN/greedy/eval_{ours,random}_*.json``, where they exist) and Opening's per-seed table.
 """
 
 from __future__ import annotations
@@ -71,6 +72,33 @@ def env_table(runs: dict[str, dict[int, dict]]) -> list[str]:
     return lines
 
 
+def greedy_error(run: Path, method: str) -> float:
+    """Mean final error of ``method``'s decoder of a run folder with the greedy human (its ``greedy/`` eval)."""
+    (path,) = (run / "greedy").glob(f"eval_{method}_*.json")
+    return float(np.mean(json.loads(path.read_text())["final_error"]))
+
+
+def greedy_table(root: Path) -> list[str]:
+    lines = [("| env | seeds | ours, greedy human: mean final error (per seed) | ablation, greedy human | ours / ablation "
+              "(per seed) | two-stroke human: ours / ablation |"), "|---|---|---|---|---|---|"]
+    runs = load(root)
+    for env, label in LABEL.items():
+        seeds = [s for s in sorted(runs.get(env, {})) if all(
+            list((root / f"{env}_s{s}" / "greedy").glob(f"eval_{m}_*.json")) for m in ("ours", "random"))]
+        if not seeds:
+            continue
+        scale, unit, digits = (1, "rad", 3) if env in ANGLES else (100, "cm", 2)
+
+        ours, ablation = ([greedy_error(root / f"{env}_s{s}", m) * scale for s in seeds] for m in ("ours", "random"))
+        two = [final(runs[env][s], "ours").mean() / final(runs[env][s], "random").mean() for s in seeds]
+        lines.append(f"| {label} | {seeds_text(seeds)} | **{np.mean(ours):.{digits}f} {unit}** ("
+                     + " / ".join(f"{x:.{digits}f}" for x in ours) + f") | {np.mean(ablation):.{digits}f} {unit} | "
+                     f"**{100 * np.mean(ours) / np.mean(ablation):.0f} %** ("
+                     + " / ".join(f"{100 * o / a:.0f}" for o, a in zip(ours, ablation)) + ") | "
+                     f"{100 * np.mean(two):.0f} % |")
+    return lines
+
+
 def opening_table(rs: dict[int, dict]) -> list[str]:
     lines = [("| seed | ours: final state error (cm), mean +- std | median | closest state error (cm) | within 2 cm "
              "(final) | ablation: final (cm) | ours / ablation |"),
@@ -95,6 +123,8 @@ def opening_table(rs: dict[int, dict]) -> list[str]:
 def main() -> None:
     runs = load(Path(sys.argv[1]))
     print("\n".join(env_table(runs)))
+    print()
+    print("\n".join(greedy_table(Path(sys.argv[1]))))
     if "opening" in runs:
         print()
         print("\n".join(opening_table(runs["opening"])))
