@@ -70,6 +70,25 @@ def test_web_view_binds_loopback_only(web_session):
         pass
 
 
+def test_a_viewer_closed_mid_session_ends_it_cleanly(web_session):
+    backend, view = web_session
+    result: dict = {}
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            result["res"] = run_session(backend, _GatedStick(), EndEffectorMapping(), view, TeleopConfig(duration_s=30))
+        except BaseException as exc:  # noqa: BLE001 - the test reports whatever escaped the loop
+            errors.append(exc)
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    time.sleep(1.0)
+    view.close()  # as when the viewer thread goes away while the loop publishes frames
+    worker.join(10)
+    assert not errors and result["res"].reason == "viewer closed"
+
+
 class _Chromium:
     """Headless Chromium driven over its remote-debugging port (Chrome DevTools Protocol)."""
 

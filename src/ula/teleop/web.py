@@ -207,8 +207,11 @@ class WebView(Viewer):
         return self._plugin.keys
 
     def _show(self, overlay: Overlay) -> None:
-        self._handle.send_to_viewer(OverlaySnapshot(overlay=overlay))
-        self._handle.sync(self.model, self.data)
+        handle = self._handle
+        if handle is None or not handle.is_running():  # closed or gone: the loop sees is_running() and ends
+            return
+        handle.send_to_viewer(OverlaySnapshot(overlay=overlay))
+        handle.sync(self.model, self.data)
 
     def is_running(self) -> bool:
         return self._handle is not None and self._handle.is_running()
