@@ -203,14 +203,26 @@ def test_selection_keeps_the_candidate_the_human_drives_best(quick_run, tmp_path
                    for k in weights[0])
 
 
+def test_config_field_flags_set_any_field_and_the_output_names_them(tmp_path, cli):
+    out = tmp_path / "run"
+    proc = cli("rollout", "opening", "--preset", "quick", "--out", str(out), "--policy", "random",
+               "--rollout.n-pairs", "250", "--rollout.seed=5", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert len(Dataset.load(out / "datasets" / "random.h5").actions) == 250
+    made = json.loads((out / "datasets" / "random.h5.made.json").read_text())
+    assert made["settings"]["rollout"]["n_pairs"] == 250 and made["settings"]["rollout"]["seed"] == 5
+    help_ = cli("run", "opening", "--config-help", cwd=tmp_path)
+    assert help_.returncode == 0 and "--pretrain.sac.n-steps INT" in help_.stdout
+    assert "(default: 160000)" in help_.stdout  # the value in the chosen preset (default)
+
+
 def test_train_force_retrains(quick_run, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(quick_run / "datasets", out / "datasets")
-    (out / "decoders").mkdir()
-    stale = out / "decoders" / "ours.pt"
-    stale.write_bytes(b"stale")
     cfg = run_config.load_preset("quick", "opening", 0)
-    assert pipeline.train(cfg, out, "ours").read_bytes() == b"stale"  # an existing decoder is kept
+    stale = pipeline.train(cfg, out, "ours")
+    stale.write_bytes(b"stale")  # its record still says: made with these settings from this dataset
+    assert pipeline.train(cfg, out, "ours").read_bytes() == b"stale"  # so it is kept
     Decoder.load(pipeline.train(cfg, out, "ours", force=True), env_id="ula/Opening-v0")  # force: trained anew
 
 

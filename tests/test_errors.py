@@ -54,6 +54,12 @@ DOOR = Path(__file__).resolve().parents[1] / "examples" / "scenes" / "door"
     ("invalid-choice", ["demos", "opening", "--kind", "puppet"], "argument --kind: invalid choice"),
     ("reset-option", ["teleop", "opening", "--mode", "end-effector", "--reset", "opening"], "--reset takes KEY=NUMBER"),
     ("reset-option", ["teleop", "opening", "--mode", "end-effector", "--reset", "opening=nan"], "a finite number"),
+    ("config-flag-unknown", ["rollout", "opening", "--rollout.n-pairz", "3"], "Unrecognized options: --rollout.n-pairz"),
+    ("config-flag-wrong-type", ["rollout", "opening", "--rollout.n-pairs", "abc"],
+     "Error parsing --rollout.n-pairs: invalid literal for int()"),
+    ("config-flag-out-of-range", ["rollout", "opening", "--rollout.n-pairs", "-3"],
+     "n_pairs: input should be greater than or equal to 1, got -3"),
+    ("config-flag-env", ["rollout", "opening", "--pretrain.env", "pouring"], "the environment is the ENV argument"),
     ("latent-mode-without-decoder", ["teleop", str(DOOR), "--viewer", "none"], "none ships for ula/Scene-"),
 ])
 def test_command_line(capsys, tmp_path, monkeypatch, row, argv, fragment):

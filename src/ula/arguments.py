@@ -7,12 +7,17 @@ answered with argparse's one-line error naming the flag, before any work starts.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import math
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from ula.errors import ConfigError
+
+T = TypeVar("T")
 
 MAX_SEED = 2**31 - 1
 """Largest seed (numpy takes up to 2^32 - 1; stages add offsets to a run's seed)."""
@@ -68,3 +73,42 @@ def writable_dir(path: Path, flag: str = "--out") -> Path:
     if not os.access(path, os.W_OK | os.X_OK):
         raise ConfigError(f"{flag} {path} is not writable; name a writable directory")
     return path
+
+
+def is_config_flag(arg: str) -> bool:
+    """Whether a command-line word names a config field (``--pretrain.sac.n-steps``, ``--rollout.n_pairs=500``)."""
+    return arg.startswith("--") and "." in arg.split("=", 1)[0]
+
+
+def apply_config_flags(config: T, flags: list[str], prog: str) -> T:
+    """``config`` with config-field flags applied (``--pretrain.sac.n-steps 3``; ``--help`` lists every field with
+    its documentation and the value it has here), parsed by tyro and validated like any config.
+
+    Raises:
+        ConfigError: one line naming the flag, for an unknown field or a value of the wrong type or range.
+        SystemExit: 0, after ``--help`` printed the fields.
+    """
+    import tyro
+
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+            return tyro.cli(type(config), default=config, args=flags, prog=prog)
+    except SystemExit as exc:
+        if not exc.code:
+            print(out.getvalue(), end="")
+            raise
+        raise ConfigError(_tyro_message(out.getvalue(), prog)) from None
+
+
+def _tyro_message(text: str, prog: str) -> str:
+    """The message of one of tyro's boxed error reports, as one line."""
+    lines = [line.strip(" │|") for line in text.splitlines()]
+    lines = [line.strip() for line in lines if line.strip() and not set(line.strip()) <= set("-─╭╮╰╯━ ")]
+    body = []
+    for line in lines[1:] if len(lines) > 1 else lines:  # the first line is the box's title
+        if line.lower().startswith(("argument helptext", "for full helptext", "usage")):
+            break
+        body.append(line)
+    message = " ".join(" ".join(body).split()) or "invalid config flag"
+    return f"{message} (see `{prog} --config-help`)"

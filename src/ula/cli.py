@@ -1,6 +1,6 @@
 """The ``ula`` command: thin wrappers over the library's stages.
 
-    ula run ENV --out DIR [--seed N] [--preset NAME|FILE]     all stages in a row, writes DIR/results.json
+    ula run ENV --out DIR [--seed N] [--preset NAME|FILE] [--FIELD.PATH VALUE ...]   all stages, DIR/results.json
     ula pretrain ENV --out DIR ...                           SAC on the intrinsic reward (resumes)
     ula rollout ENV --out DIR [--policy ours|random] ...     dataset + coverage histogram
     ula train ENV --out DIR [--policy ours|random] ...       autoencoder -> DIR/decoders/<policy>.pt
@@ -23,8 +23,11 @@ import threading
 from pathlib import Path
 from typing import NoReturn
 
-from ula.arguments import count, finite_float, seed, writable_dir
-from ula.errors import UlaError
+from ula.arguments import apply_config_flags, count, finite_float, is_config_flag, seed, writable_dir
+from ula.errors import ConfigError, UlaError
+
+STAGES = ("run", "pretrain", "rollout", "train", "eval")
+"""Commands that take a preset, and so config-field flags."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -39,7 +42,9 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def stage(name: str, help_: str) -> argparse.ArgumentParser:
-        p = sub.add_parser(name, help=help_)
+        p = sub.add_parser(name, help=help_, epilog="Any config field of the preset can be set with a flag, e.g. "
+                           "--pretrain.sac.n-steps 3 --rollout.n-pairs 20000; --config-help lists every field with "
+                           "its documentation and its value in the preset.")
         p.add_argument("env", help="environment name (e.g. opening)")
         p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
         p.add_argument("--seed", type=seed, default=0, help="seed of every stage")
@@ -109,9 +114,18 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "demos":
         return _demos(args)
     config = load_preset(args.preset, args.env, args.seed)
+    preset = args.preset
+    if args.config_flags:
+        try:
+            config = apply_config_flags(config, args.config_flags, prog=f"ula {args.command} {args.env}")
+        except SystemExit as exc:  # --config-help printed the fields
+            return int(exc.code or 0)
+        if config.pretrain.env != args.env:
+            raise ConfigError(f"the environment is the ENV argument ('{args.env}'), not --pretrain.env")
+        preset = f"{args.preset} {' '.join(args.config_flags)}"
     out: Path = writable_dir(args.out)  # after every check of the settings: a refused run leaves nothing
     if args.command == "run":
-        pipeline.run(config, out, preset=args.preset)
+        pipeline.run(config, out, preset=preset)
     elif args.command == "pretrain":
         pipeline.pretrain(config, out)
     elif args.command == "rollout":
@@ -127,7 +141,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg,
                                            workers=args.workers or available_cores())
         path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
-        write_json_atomic(path, {"decoder": str(args.decoder), "preset": args.preset, "eval": to_dict(ecfg),
+        write_json_atomic(path, {"decoder": str(args.decoder), "preset": preset, "eval": to_dict(ecfg),
                                  **result})
         print(f"final error {result['mean_final_error'] * 100:.2f} +- {result['std_final_error'] * 100:.2f} cm, "
               f"closest {result['mean_closest_error'] * 100:.2f} cm over {result['n']} episodes -> {path}")
@@ -178,8 +192,13 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ula`` console script."""
+    parser = _parser()
     try:
-        args = _parser().parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        args.config_flags = ["--help" if a == "--config-help" else a for a in extra]
+        if extra and (args.command not in STAGES or not all(
+                is_config_flag(a) or a == "--config-help" for a in extra if a.startswith("--"))):
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as exc:  # --help (status 0), or a usage error already printed as one line (status 2)
         return int(exc.code or 0)
     if threading.current_thread() is threading.main_thread():
