@@ -90,12 +90,13 @@ def greedy_table(root: Path) -> list[str]:
         scale, unit, digits = (1, "rad", 3) if env in ANGLES else (100, "cm", 2)
 
         ours, ablation = ([greedy_error(root / f"{env}_s{s}", m) * scale for s in seeds] for m in ("ours", "random"))
-        two = [final(runs[env][s], "ours").mean() / final(runs[env][s], "random").mean() for s in seeds]
+        two = (np.mean([final(runs[env][s], "ours").mean() for s in seeds])
+               / np.mean([final(runs[env][s], "random").mean() for s in seeds]))
         lines.append(f"| {label} | {seeds_text(seeds)} | **{np.mean(ours):.{digits}f} {unit}** ("
                      + " / ".join(f"{x:.{digits}f}" for x in ours) + f") | {np.mean(ablation):.{digits}f} {unit} | "
                      f"**{100 * np.mean(ours) / np.mean(ablation):.0f} %** ("
                      + " / ".join(f"{100 * o / a:.0f}" for o, a in zip(ours, ablation)) + ") | "
-                     f"{100 * np.mean(two):.0f} % |")
+                     f"{100 * two:.0f} % |")
     return lines
 
 
