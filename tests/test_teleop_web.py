@@ -254,7 +254,11 @@ def test_keys_in_the_page_drive_the_arm_and_a_closed_page_stops_it(web_session):
             time.sleep(0.1)
         moved = x0 - backend.state().ee[0]
         _key(chrome, "keyUp", "ArrowDown", 40)
-        time.sleep(0.5)
+        released = time.monotonic() + 5.0
+        while view.keys.take()[0] and time.monotonic() < released:  # the page's next frames carry the key-up
+            time.sleep(0.05)
+        release_seen = not view.keys.take()[0]
+        time.sleep(0.5)  # the arm brakes
         x1 = backend.state().ee[0]
         time.sleep(0.5)
         held_still = abs(backend.state().ee[0] - x1)
@@ -267,6 +271,6 @@ def test_keys_in_the_page_drive_the_arm_and_a_closed_page_stops_it(web_session):
         view.close()
         chrome.close()
     assert moved > 0.05, moved  # the held key moved the arm
-    assert held_still < 0.005, held_still  # released: it stopped
+    assert release_seen and held_still < 0.005, (release_seen, held_still)  # released: it stopped
     assert stale_for > 0.9 and stale_for > TeleopConfig().safety.watchdog_timeout_s  # the watchdog stops the arm
     assert result["res"].reason == "quit"
