@@ -6,7 +6,7 @@
     ula train ENV --out DIR [--policy ours|random] ...       autoencoder -> DIR/decoders/<policy>.pt
     ula eval ENV --decoder FILE [--placement-seed N] ...     simulated human on unseen placements
     ula demos ENV --kind teleop|kinesthetic --out DIR ...   scripted demonstrations -> DIR/datasets/<kind>[_sigma].h5
-    ula teleop ENV --decoder FILE [--mode end-effector] ... drive the arm with a gamepad (docs/teleop.md)
+    ula teleop ENV [--decoder FILE] [--mode end-effector] ... drive the arm, gamepad or keys (docs/teleop.md)
     ula study metrics LOG...                                 user-study metrics of teleop session logs
     ula reproduce --preset quick|full --out DIR ...          the paper's comparison, DIR/report.md (docs/reproduce.md)
     ula export DECODER.pt|RUN_DIR [--out DIR]                decoders as ONNX graphs for the robot side
