@@ -103,6 +103,8 @@ class InputDevice:
     """Base class of input devices. Subclasses implement :meth:`connect`, :meth:`read` and :meth:`close`."""
 
     name: str = "device"
+    controls: str = ""
+    """What each control does, as the session announces it."""
 
     def connect(self) -> None:
         """Open the device; raises :class:`ula.errors.DeviceError` with a fix if it cannot."""

@@ -104,6 +104,7 @@ class GamepadDevice(InputDevice):
     """Any SDL joystick through pygame. Survives unplugging: it reports ``connected=False`` until a pad is back."""
 
     name = "gamepad"
+    controls = "stick moves, RB toggles, A gripper, B stop, BACK reset, START quits"
 
     def __init__(self, config: GamepadConfig | None = None) -> None:
         self.config = config or GamepadConfig()
@@ -182,6 +183,7 @@ class KeyboardDevice(InputDevice):
     """Keys as a stick, in a small pygame window. Keys held when the window loses the focus are released."""
 
     name = "keyboard"
+    controls = KEY_HELP
 
     def __init__(self, config: KeyboardConfig | None = None) -> None:
         self.config = config or KeyboardConfig()

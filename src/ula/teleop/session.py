@@ -6,7 +6,7 @@
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, field
+from dataclasses import asdict, field, replace
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -18,7 +18,7 @@ from ula.errors import ConfigError, ViewerError
 from ula.latent import load_decoder
 from ula.settings import PositiveFloat, Seed, settings
 from ula.teleop.backend import SimBackend
-from ula.teleop.devices import KEY_HELP, InputDevice, StickConfig
+from ula.teleop.devices import InputDevice, StickConfig
 from ula.teleop.ee_control import EEConfig, EndEffectorMapping
 from ula.teleop.gamepad import GamepadConfig, GamepadDevice, KeyboardConfig, KeyboardDevice
 from ula.teleop.loop import SessionResult, TeleopConfig, run_session
@@ -89,8 +89,6 @@ class SessionConfig:
 def make_device(config: SessionConfig, viewer: Viewer | None = None) -> InputDevice:
     """The input device a session config names (not yet connected); "auto" is the gamepad if one is plugged in.
     The keyboard is the browser page's with the browser view, a desktop window's otherwise."""
-    from dataclasses import replace
-
     gamepad = GamepadDevice(replace(config.gamepad, stick=config.stick))
     if config.device == "gamepad" or config.device == "auto" and gamepad.available():
         return gamepad
@@ -141,8 +139,9 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
         The session's result (reason it ended, steps, log path, timing).
     """
     env_id = envs.env_id(config.env)
-    if config.mode == "latent" and not config.decoders:
-        announce(f"teleop: decoder {config.decoder_files(env_id)[0]} (ships with ula: `default` preset, seed 0)")
+    if config.mode == "latent" and not config.decoders:  # resolved once: the mapping and the log use the same
+        config = replace(config, decoders=config.decoder_files(env_id))
+        announce(f"teleop: decoder {config.decoders[0]} (ships with ula: `default` preset, seed 0)")
     env = envs.make(env_id, control_hz=config.loop.control_hz,
                     max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
     backend = SimBackend(env, config.reset_options, seed=config.seed)
@@ -159,9 +158,7 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
             path = session_path(config.log_dir, config.env.lower().replace("/", "-"), mapping.kind)
             log = SessionLog(path, _header(config, env_id, mapping, device))
             announce(f"teleop: logging to {path}")
-        controls = (f"{KEY_HELP} (click the page first)" if device.name == "browser keyboard" else KEY_HELP
-                    if device.name == "keyboard" else "stick moves, RB toggles, A gripper, B stop, BACK reset, START quits")
-        announce(f"teleop: {env_id}, {mapping.kind} ({', '.join(mapping.modes)}), {device.name}; {controls}")
+        announce(f"teleop: {env_id}, {mapping.kind} ({', '.join(mapping.modes)}), {device.name}; {device.controls}")
         return run_session(backend, device, mapping, viewer, config.loop, log)
     finally:
         if log is not None:
@@ -174,7 +171,7 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
 
 def _header(config: SessionConfig, env_id: str, mapping: Mapping, device: InputDevice) -> dict[str, Any]:
     return {"env_id": env_id, "mapping": mapping.kind, "modes": list(mapping.modes),
-            "decoders": [str(p) for p in config.decoder_files(env_id)] if config.mode == "latent" else [], "device": device.name,
+            "decoders": [str(p) for p in config.decoders], "device": device.name,
             "joystick": getattr(device, "joystick_name", ""), "control_hz": config.loop.control_hz,
             "inner_hz": config.loop.inner_hz, "deadband": config.stick.deadband, "seed": config.seed,
             "reset_options": {k: v for k, v in config.reset_options.items()},

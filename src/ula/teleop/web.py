@@ -19,7 +19,16 @@ from typing import Any
 import mujoco
 
 from ula.errors import DeviceError, ViewerError
-from ula.teleop.devices import KEY_ACTIONS, KEY_AXES, InputDevice, InputSample, StickConfig, apply_stick, keys_to_stick
+from ula.teleop.devices import (
+    KEY_ACTIONS,
+    KEY_AXES,
+    KEY_HELP,
+    InputDevice,
+    InputSample,
+    StickConfig,
+    apply_stick,
+    keys_to_stick,
+)
 from ula.teleop.viewers import Overlay, Viewer
 
 LOOPBACK = "127.0.0.1"
@@ -234,6 +243,7 @@ class BrowserKeyboardDevice(InputDevice):
     """
 
     name = "browser keyboard"
+    controls = f"{KEY_HELP} (click the page first)"
 
     def __init__(self, view: WebView, stick: StickConfig | None = None) -> None:
         self.view = view
