@@ -14,7 +14,6 @@ Needs the optional extra ``pip install -e ".[onnx]"`` (onnx, onnxscript for torc
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 import logging
 import warnings
@@ -29,6 +28,7 @@ from ula.envs import StateLayout
 from ula.errors import ArtifactError, MissingExtraError
 from ula.files import atomic_path
 from ula.latent import Decoder, DecoderFile
+from ula.provenance import digest
 
 METADATA_KEY = "ula_decoder"
 OPSET = 18
@@ -102,7 +102,7 @@ def _metadata(decoder: Decoder, source: Path | None) -> dict[str, Any]:
     meta = {k: decoder.meta[k] for k in keep if k in decoder.meta}
     meta["qd_limit"] = [float(x) for x in decoder.qd_limit]
     if source is not None:
-        meta["source"] = {"file": source.name, "sha256": hashlib.sha256(source.read_bytes()).hexdigest()}
+        meta["source"] = {"file": source.name, "sha256": digest(source)}
     return meta
 
 

@@ -44,6 +44,17 @@ def _log(msg: str) -> None:
     print(f"[ula] {msg}", flush=True)
 
 
+def _reusable(path: Path, made_with: dict[str, Any], inputs: list[Path], force: bool) -> bool:
+    """Whether the stage output ``path`` may be kept: not forced, and made with these settings from these inputs
+    (:mod:`ula.provenance`); an existing output that may not is announced as made again."""
+    if force:
+        return False
+    stale = provenance.staleness(path, made_with, inputs)
+    if stale and path.exists():
+        _log(f"{path} is made again: {'; '.join(stale)}")
+    return not stale
+
+
 def pretrain(config: RunConfig, out: Path) -> Path:
     """Stage 1: SAC on the intrinsic reward (resumes from the latest checkpoint)."""
     final = Pretrainer(config.pretrain, out / "pretrain").run()
@@ -78,12 +89,9 @@ def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = Fa
     env_name = config.pretrain.env
     files = snapshot_files(out, cfg.n_snapshots) if method == "ours" else []
     made_with = {"env": env_name, "method": method, "rollout": to_dict(cfg)}
-    stale = provenance.staleness(path, made_with, files)
-    if not stale and not force:
+    if _reusable(path, made_with, files, force):
         dataset = data.Dataset.load(path)
     else:
-        if path.exists() and not force:
-            _log(f"{path} is made again: {'; '.join(stale)}")
         if method == "ours":
             policies = data.snapshot_policies(files, cfg.deterministic, cfg.seed)
             source = {"policy": "sac-snapshots", "files": [f.name for f in files], "seed": cfg.seed,
@@ -120,7 +128,7 @@ def train(config: RunConfig, out: Path, method: str = "ours", force: bool = Fals
     dataset_file = out / "datasets" / f"{method}.h5"
     made_with = {"env": config.pretrain.env, "method": method, "latent": to_dict(config.latent),
                  "select": to_dict(sel), "human": to_dict(config.eval.human)}
-    if not provenance.staleness(path, made_with, [dataset_file]) and not force:
+    if _reusable(path, made_with, [dataset_file], force):
         return path
     ecfg = dataclasses.replace(config.eval, n_placements=sel.n_placements, placement_seed=sel.placement_seed)
     scores, seeds = [], []
@@ -148,11 +156,8 @@ def _train_one(config: RunConfig, out: Path, method: str, seed: int, path: Path,
     dataset_file = out / "datasets" / f"{method}.h5"
     made_with = {"env": config.pretrain.env, "method": method,
                  "latent": to_dict(dataclasses.replace(config.latent, seed=seed))}
-    stale = provenance.staleness(path, made_with, [dataset_file])
-    if not stale and not force:
+    if _reusable(path, made_with, [dataset_file], force):
         return path
-    if path.exists() and not force:
-        _log(f"{path} is made again: {'; '.join(stale)}")
     dataset = data.Dataset.load(dataset_file)
     env = envs.make(config.pretrain.env)
     cfg = dataclasses.replace(config.latent, latent_dim=env.unwrapped.latent_dim, seed=seed)
