@@ -153,6 +153,16 @@ def _chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 
 
+@pytest.fixture
+def chromium_exe() -> str:
+    """Path of a Chromium to drive; the test skips, saying how to install one, where there is none (CI installs
+    it, see .ci/run)."""
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("chromium is not installed (Debian: apt-get install -y chromium)")
+    return exe
+
+
 class _GatedStick(InputDevice):
     """Stick released until ``go`` is set, then pulled toward the person; quits when ``stop`` is set."""
 
@@ -175,16 +185,13 @@ def _scene_drawn(img: np.ndarray) -> bool:
 
 
 # ~13 s: Chromium start, WebAssembly load, a 1.5 s motion (skips without Chromium; CI installs it)
-def test_browser_shows_the_scene_and_follows_the_arm(web_session):
-    exe = _chromium()
-    if exe is None:
-        pytest.skip("chromium is not installed (Debian: apt-get install -y chromium)")
+def test_browser_shows_the_scene_and_follows_the_arm(web_session, chromium_exe):
     backend, view = web_session
     device = _GatedStick()
     worker = threading.Thread(target=run_session, daemon=True,
                               args=(backend, device, EndEffectorMapping(), view, TeleopConfig(duration_s=60)))
     worker.start()
-    chrome = _Chromium(exe, view.url)  # opened on the page itself: navigating would swap the page's process
+    chrome = _Chromium(chromium_exe, view.url)  # opened on the page itself: navigating would swap the page's process
     try:
         deadline = time.monotonic() + 45
         before = chrome.screenshot()
@@ -220,10 +227,7 @@ def _key(chrome: _Chromium, kind: str, key: str, code: int) -> None:
 
 
 # ~15 s: Chromium start, WebAssembly load, a key held for a second (skips without Chromium; CI installs it)
-def test_keys_in_the_page_drive_the_arm_and_a_closed_page_stops_it(web_session):
-    exe = _chromium()
-    if exe is None:
-        pytest.skip("chromium is not installed (Debian: apt-get install -y chromium)")
+def test_keys_in_the_page_drive_the_arm_and_a_closed_page_stops_it(web_session, chromium_exe):
     from ula.teleop.web import BrowserKeyboardDevice
 
     class Quittable(BrowserKeyboardDevice):
@@ -241,7 +245,7 @@ def test_keys_in_the_page_drive_the_arm_and_a_closed_page_stops_it(web_session):
     worker = threading.Thread(target=lambda: result.update(res=run_session(
         backend, device, EndEffectorMapping(), view, TeleopConfig(duration_s=60))), daemon=True)
     worker.start()
-    chrome = _Chromium(exe, view.url)
+    chrome = _Chromium(chromium_exe, view.url)
     try:
         deadline = time.monotonic() + 45
         while not _scene_drawn(chrome.screenshot()) and time.monotonic() < deadline:
