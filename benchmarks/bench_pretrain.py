@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
-from ula import data
+from ula import data, seeds
 from ula.config import load_preset
 from ula.pipeline import coverage_edges
 from ula.pretrain import PretrainConfig, Pretrainer, SACConfig, make_training_vec_env
@@ -66,7 +66,7 @@ class BehaviourClock(BaseCallback):
             return model.predict(obs, deterministic=True)[0]
 
         # The dataset rollouts' episode seeds, so "behaviour" means what a dataset shows.
-        dataset = data.collect(self.env_name, [act], self.check_pairs, seed=data.rollout_seed(self.seed),
+        dataset = data.collect(self.env_name, [act], self.check_pairs, seed=seeds.rollout_episodes(self.seed),
                                source={"policy": "bench"})
         cov = data.coverage(dataset, self.edges)
         self.checks.append((self.num_timesteps, self.trained_s, data.moving_share(cov)))

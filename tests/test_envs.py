@@ -14,17 +14,17 @@ from gymnasium.utils.env_checker import check_env
 from helpers import random_rollout
 
 from ula import envs
-from ula.envs import opening, robot
+from ula.envs import opening, pouring, robot
 from ula.errors import EnvironmentSpecError, UlaError
 
-ENV_NAMES = sorted(envs.ENVIRONMENTS)
+ENV_NAMES = sorted(envs.TASKS)
 SCENES = sorted(robot.ASSETS.glob("*.xml"))
 
 
 # ----- Gymnasium API -----
 @pytest.mark.parametrize("name", ENV_NAMES)
 def test_check_env(name):
-    env = gym.make(envs.ENVIRONMENTS[name])
+    env = gym.make(envs.TASKS[name].env_id)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # any checker warning fails
         check_env(env.unwrapped)
@@ -34,7 +34,7 @@ def test_check_env(name):
 @pytest.mark.parametrize("name", ENV_NAMES)
 def test_registered_with_a_time_limit(name):
     env = envs.make(name)
-    assert env.spec.id == envs.ENVIRONMENTS[name]
+    assert env.spec.id == envs.TASKS[name].env_id
     assert env.spec.max_episode_steps == envs.EPISODE_STEPS
     env.reset(seed=0)
     zero = np.zeros(env.action_space.shape)
@@ -260,16 +260,54 @@ def test_every_env_samples_placements_in_its_documented_range(name):
 
 
 @pytest.mark.parametrize("name", ENV_NAMES)
-def test_every_env_describes_its_evaluation(name):
+def test_each_registry_entry_agrees_with_its_compiled_model(name):
+    """The registry's facts, written without a model, hold in the model: goals over the error entries, starts
+    that are reset options the env honours, coverage bins inside the error variable's range, the latent size."""
+    task = envs.TASKS[name]
     env = envs.make(name)
     base = env.unwrapped
-    width = base.layout.error_slice[1] - base.layout.error_slice[0]
-    assert base.latent_dim in (1, 2)
-    assert len(base.goals()) >= 1 and all(g.shape == (width,) for g in base.goals())
-    assert len(base.start_options()) >= 1
-    edges = np.asarray(base.coverage_edges())
-    assert edges.ndim >= 1 and np.all(np.isfinite(edges))
+    assert base.task is task and env.spec.id == task.env_id and base.latent_dim == task.latent_dim in (1, 2)
+    lo, hi = base.layout.error_slice
+    assert all(len(g) == hi - lo for g in task.goals) and task.unit in ("m", "rad")
+    edges = np.asarray(task.coverage_edges)
+    assert np.all(np.diff(edges) > 0)
+    for start in task.starts:
+        obs, _ = env.reset(seed=0, options=start)
+        for value in start.values():  # each start option is the error variable's initial value
+            assert obs[lo] == pytest.approx(value)
+    np.testing.assert_array_equal(base.qd_limit, task.qd_limit)
+    if name in ("opening", "scooping"):  # the bins span the joint's whole range
+        joint = base.model.joint("drawer" if name == "opening" else "lid").id
+        np.testing.assert_allclose(edges[[0, -1]], base.model.jnt_range[joint])
+    if name == "pouring":  # lip height: upside down to upright
+        np.testing.assert_allclose(edges[[0, -1]], [-pouring.CUP_HEIGHT, pouring.CUP_HEIGHT])
+    if name == "reaching":  # a goal is a cup's target, in the row frame the observation uses
+        for k, goal in enumerate(task.goals):
+            frame = base.data.xmat[base.model.body("cups").id].reshape(3, 3)
+            rel = frame.T @ (base.data.site_xpos[base.model.site(f"cup{k + 1}").id]
+                             - base.data.site_xpos[base.model.site("cup2").id])
+            np.testing.assert_allclose(goal, (rel[1], rel[0], rel[2]), atol=1e-9)
     env.close()
+
+
+def test_registry_is_read_without_compiling_a_model(monkeypatch):
+    """What stages need to know of a task (and of a user scene) comes from the registry, not from a model."""
+    from ula import config, pipeline
+    from ula.envs import registry
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a model was compiled")
+
+    monkeypatch.setattr(mujoco.MjModel, "from_xml_path", refuse)
+    door = Path(__file__).parents[1] / "examples" / "scenes" / "door"
+    for name in (*envs.TASKS, str(door)):
+        task = registry.task(name)
+        assert config.load_preset("default", name, 0).pretrain.reward.distance_weight == task.reach_weight
+        np.testing.assert_array_equal(pipeline.coverage_edges(name), task.coverage_edges)
+    assert registry.task(str(door)).unit == "rad" and registry.task("ula/Pushing-v0").latent_dim == 2
+    assert registry.in_comparison("main") == ("opening", "pouring", "scooping", "pushing")
+    with pytest.raises(EnvironmentSpecError, match="unknown environment 'nope'"):
+        registry.task("nope")
 
 
 def test_same_seed_same_placement(opening_env):

@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from ula import envs
-from ula.envs import opening, robot
+from ula.envs import TASKS, robot
 from ula.errors import ArtifactError, ConfigError
 from ula.evaluate import EvalConfig, evaluate, placements
 from ula.human import HumanConfig, SimulatedHuman, latent_grid, run_episode
 from ula.latent import Decoder
 
+OPENING = TASKS["opening"]
 GOAL = np.array([0.14])
 
 
@@ -285,7 +286,7 @@ def test_evaluate_with_a_still_arm_measures_the_start_error(decoder_factory):
     env.close()
     result = evaluate("opening", decoder, EvalConfig(n_placements=1, human=HumanConfig(grid=3, horizon=1)),
                       progress=False)
-    expected = [abs(g - s) for s in opening.START_OPENINGS for g in opening.GOAL_OPENINGS]
+    expected = [abs(g[0] - s["opening"]) for s in OPENING.starts for g in OPENING.goals]
     assert result["n"] == len(expected) == 6
     np.testing.assert_allclose(result["final_error"], expected, atol=1e-6)
     np.testing.assert_allclose(result["closest_error"], expected, atol=1e-6)
@@ -304,7 +305,7 @@ def test_evaluation_on_two_workers_gives_the_same_episodes(decoder_factory):
     one = evaluate("opening", decoder, config, progress=False)
     two = evaluate("opening", decoder, config, progress=False, workers=2)
     assert two == one
-    start = [abs(g - s) for s in opening.START_OPENINGS for g in opening.GOAL_OPENINGS]
+    start = [abs(g[0] - s["opening"]) for s in OPENING.starts for g in OPENING.goals]
     assert not np.allclose(one["closest_error"], start)  # the arm did move the drawer: a test of something
 
 

@@ -13,7 +13,7 @@ import pytest
 import torch
 from stable_baselines3 import SAC
 
-from ula import envs
+from ula import envs, seeds
 from ula.errors import ArtifactError, ConfigError
 from ula.pretrain import (
     IntrinsicRewardWrapper,
@@ -317,9 +317,9 @@ def test_pretraining_moves_the_drawer_more_than_the_random_policy(tmp_path):
     policy = data.sac_policy(Pretrainer(config, tmp_path).run(), deterministic=True)
     env = envs.make("opening")
     edges = coverage_edges("opening")
-    ours = data.coverage(data.collect("opening", [policy], 2_000, seed=data.rollout_seed(0), source={}), edges)
+    ours = data.coverage(data.collect("opening", [policy], 2_000, seed=seeds.rollout_episodes(0), source={}), edges)
     rand = data.coverage(data.collect("opening", [data.random_policy(env, np.random.default_rng(0))], 2_000,
-                                      seed=data.rollout_seed(0), source={}), edges)
+                                      seed=seeds.rollout_episodes(0), source={}), edges)
     env.close()
     moving = {"ours": data.moving_share(ours), "random": data.moving_share(rand)}
     assert moving["ours"] > 5 * moving["random"], moving

@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ula import latent
 from ula.cli import main as cli_main
+from ula.data import Dataset
 from ula.errors import ConfigError
 from ula.experiments import cells, preset, report, reproduce, stats
 from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, TaskGraph
@@ -179,7 +181,7 @@ def test_killed_task_leaves_no_half_written_result_and_resumes(tmp_path):
 # ----- quick-preset smoke runs ------------------------------------------------------------------------------
 
 
-def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys):
+def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys, quick_run):
     out = tmp_path / "repro"
     args = ["reproduce", "--preset", "quick", "--out", str(out), "--envs", "opening", "--methods", "ours,random",
             "--seeds", "1", "--jobs", "2"]
@@ -192,6 +194,15 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys):
     result = json.loads((out / "cells" / "opening" / "ours" / "seed0" / "result.json").read_text())
     assert len(result["final_error"]) == len(result["closest_error"]) == 6 and result["unit"] == "m"
     assert (out / "shared" / "opening" / "seed0" / "ours" / "pretrain_done.json").exists()
+    for method in ("ours", "random"):  # one stage API: a cell makes what ``ula run`` with its settings makes
+        cell, run = out / "cells" / "opening" / method / "seed0", quick_run
+        mine, theirs = Dataset.load(cell / "dataset.h5"), Dataset.load(run / "datasets" / f"{method}.h5")
+        np.testing.assert_array_equal(mine.actions, theirs.actions)
+        np.testing.assert_array_equal(mine.observations, theirs.observations)
+        a, b = latent.Decoder.load(cell / "decoder.pt"), latent.Decoder.load(run / "decoders" / f"{method}.pt")
+        assert a.meta["train_loss"] == b.meta["train_loss"]
+        run_result = json.loads((run / "results.json").read_text())["methods"][method]
+        assert json.loads((cell / "result.json").read_text())["final_error"] == run_result["final_error"]
     capsys.readouterr()
     summary = reproduce(preset("quick", envs=("opening",), methods=("ours", "random")), out, jobs=1)
     assert summary["done"] == 0 and summary["cached"] == 3  # one pre-training, two cells: nothing recomputed

@@ -3,7 +3,7 @@
 A preset is a name (``default``, ``quick``) or the path of a JSON file that names a base preset and
 overrides fields, e.g. ``{"base": "default", "pretrain": {"total_steps": 80000}, "eval": {"n_placements": 20}}``.
 Unknown fields and values of the wrong type are rejected with the field's name. The environment sets the weight
-of its reward's reach term (``PandaTaskEnv.reach_weight``) unless the preset file does.
+of its reward's reach term (``TaskInfo.reach_weight``, :mod:`ula.envs.registry`) unless the preset file does.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from dataclasses import field
 from pathlib import Path
 from typing import Any
 
-from ula import envs
 from ula.data import RolloutConfig
+from ula.envs import registry
 from ula.errors import ConfigError
 from ula.evaluate import EvalConfig, SelectConfig
 from ula.human import HumanConfig
@@ -134,10 +134,7 @@ def load_preset(preset: str, env: str, seed: int) -> RunConfig:
 
 def _scene_defaults(config: RunConfig, env: str) -> RunConfig:
     """``config`` with the settings the scene owns: the weight of its reward's reach term."""
-    made = envs.make(env)
-    weight = float(made.unwrapped.reach_weight)
-    made.close()
-    reward = dataclasses.replace(config.pretrain.reward, distance_weight=weight)
+    reward = dataclasses.replace(config.pretrain.reward, distance_weight=registry.task(env).reach_weight)
     return dataclasses.replace(config, pretrain=dataclasses.replace(config.pretrain, reward=reward))
 
 

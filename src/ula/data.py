@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 
 import ula
-from ula import envs
+from ula import envs, seeds
 from ula.errors import ArtifactError
 from ula.files import atomic_path
 from ula.settings import Positive, Seed, settings
@@ -162,20 +162,15 @@ def sac_policy(path: Path, deterministic: bool, seed: int = 0) -> Policy:
 
 
 def snapshot_policies(files: list[Path], deterministic: bool, seed: int) -> list[Policy]:
-    """The policies of pre-training snapshots, in order; snapshot i samples with seed ``seed * 1000 + i``."""
-    return [sac_policy(f, deterministic, seed=seed * 1000 + i) for i, f in enumerate(files)]
+    """The policies of pre-training snapshots, in order, sampling with seeds of run seed ``seed``
+    (:func:`ula.seeds.snapshot_sampling`)."""
+    return [sac_policy(f, deterministic, seed=seeds.snapshot_sampling(seed, i)) for i, f in enumerate(files)]
 
 
 def random_policy(env: Any, rng: np.random.Generator) -> Policy:
     """Uniformly random joint velocities over the action space (the ablation's policy)."""
     low, high = env.action_space.low, env.action_space.high
     return lambda obs: rng.uniform(low, high)
-
-
-def rollout_seed(seed: int) -> int:
-    """Seed of the first episode of a run's dataset rollouts: far from pre-training's episode seeds and below the
-    evaluation placements' (1,000,000 and up); each run seed gets 10,000 episodes of its own."""
-    return 500_000 + 10_000 * seed
 
 
 def moving_share(cov: dict[str, Any]) -> float:

@@ -12,14 +12,11 @@ import torch
 from pydantic import Field
 from tqdm import tqdm
 
-from ula import envs
+from ula import envs, seeds
 from ula.human import HumanConfig, SimulatedHuman, run_episode
 from ula.latent import DecoderFile
 from ula.processes import worker_init
 from ula.settings import Positive, Seed, settings
-
-# Placement seeds at and above this value are kept out of pre-training and rollouts.
-EVAL_SEED_BASE = 1_000_000
 
 
 @settings
@@ -28,8 +25,8 @@ class EvalConfig:
 
     n_placements: Positive = 10
     """Object placements drawn from p(M) with ``placement_seed``."""
-    placement_seed: Seed = EVAL_SEED_BASE
-    """Seed of the placements (pre-training and rollouts use seeds below ``EVAL_SEED_BASE``)."""
+    placement_seed: Seed = seeds.EVAL_PLACEMENTS
+    """Seed of the placements (pre-training, rollouts and selection use seeds below it, :mod:`ula.seeds`)."""
     human: HumanConfig = field(default_factory=HumanConfig)
     """Simulated-human settings."""
 
@@ -39,15 +36,16 @@ class SelectConfig:
     """Model selection: train several autoencoders (seeds) and keep the one the simulated human drives best.
 
     The candidates are scored with the evaluation's human, start states and goals on placements of their own,
-    drawn below ``EVAL_SEED_BASE``, so the evaluation placements stay unseen.
+    drawn below ``seeds.EVAL_PLACEMENTS``, so the evaluation placements stay unseen.
     """
 
     candidates: Positive = 1
-    """Autoencoders per dataset; candidate i trains with seed ``latent.seed + 1000 * i`` (1: no selection)."""
+    """Autoencoders per dataset; candidate i trains with seed ``seeds.candidate(latent.seed, i)``
+    (1: no selection)."""
     n_placements: Positive = 3
     """Placements the candidates are scored on."""
-    placement_seed: Annotated[int, Field(ge=0, lt=EVAL_SEED_BASE)] = 900_000
-    """Seed of those placements (below ``EVAL_SEED_BASE``, where the evaluation placements start)."""
+    placement_seed: Annotated[int, Field(ge=0, lt=seeds.EVAL_PLACEMENTS)] = seeds.SELECT_PLACEMENTS
+    """Seed of those placements (below ``seeds.EVAL_PLACEMENTS``, where the evaluation placements start)."""
 
 
 def placements(env_name: str, n: int, seed: int) -> list[dict[str, float]]:

@@ -1,4 +1,8 @@
-"""The stages of the method as functions over one run directory, and ``run`` that chains them.
+"""The stages of the method, and ``run`` that chains them over one run directory.
+
+The stage functions take explicit paths (``collect_dataset``, ``train_decoder``, ``evaluate_decoder``; pre-training
+is :class:`ula.pretrain.Pretrainer`), so ``ula run`` and each cell of ``ula reproduce`` call the same code; the
+run-directory wrappers (``pretrain``, ``rollout``, ``train``) place their outputs as below. Seeds: :mod:`ula.seeds`.
 
 Run directory::
 
@@ -24,13 +28,16 @@ import json
 import multiprocessing
 import shutil
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ula import data, envs, latent, provenance
+from ula import data, envs, latent, provenance, seeds
 from ula.config import RunConfig, to_dict
+from ula.data import RolloutConfig
+from ula.envs import registry
 from ula.errors import ArtifactError
 from ula.evaluate import EvalConfig, evaluate
 from ula.files import atomic_path, write_json_atomic
@@ -71,39 +78,46 @@ def snapshot_files(out: Path, n: int) -> list[Path]:
 
 
 def coverage_edges(env_name: str) -> np.ndarray:
-    """Histogram bins of the error variable: the environment's own (5 cm over the drawer's travel)."""
-    env = envs.make(env_name)
-    edges = env.unwrapped.coverage_edges()
-    env.close()
-    return edges
+    """Histogram bins of the error variable: the task's own (5 cm over the drawer's travel)."""
+    return np.array(registry.task(env_name).coverage_edges)
+
+
+def collect_dataset(env_name: str, method: str, cfg: RolloutConfig, path: Path, snapshots: Sequence[Path] = (),
+                    force: bool = False) -> data.Dataset:
+    """The dataset of ``method`` at ``path``: rollouts of the pre-training ``snapshots``, or of the uniform random
+    policy for method 'random'.
+
+    An existing dataset is reused only if it was made with these settings from the same snapshots
+    (:mod:`ula.provenance`); otherwise it is collected again.
+    """
+    files = list(snapshots)
+    made_with = {"env": env_name, "method": method, "rollout": to_dict(cfg)}
+    if _reusable(path, made_with, files, force):
+        return data.Dataset.load(path)
+    if method == "random":
+        env = envs.make(env_name)
+        policies = [data.random_policy(env, np.random.default_rng(cfg.seed))]
+        env.close()
+        source = {"policy": "uniform-random", "method": method, "seed": cfg.seed}
+    else:
+        if not files:
+            raise ArtifactError(f"the dataset of '{method}' needs pre-training snapshots")
+        policies = data.snapshot_policies(files, cfg.deterministic, cfg.seed)
+        source = {"policy": "sac-snapshots", "method": method, "files": [f.name for f in files], "seed": cfg.seed,
+                  "deterministic": cfg.deterministic}
+    dataset = data.collect(env_name, policies, cfg.n_pairs, seed=seeds.rollout_episodes(cfg.seed), source=source)
+    dataset.save(path)
+    provenance.stamp(path, made_with, files)
+    return dataset
 
 
 def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = False) -> data.Dataset:
-    """Collect the dataset of ``method`` ('ours': pre-training snapshots, 'random': uniform random policy).
-
-    An existing dataset is reused only if it was made with this run's rollout settings from the same snapshots
-    (:mod:`ula.provenance`); otherwise it is collected again.
-    """
-    path = out / "datasets" / f"{method}.h5"
+    """The run's dataset of ``method`` ('ours': pre-training snapshots, 'random': uniform random policy), with its
+    coverage (:func:`collect_dataset`)."""
     cfg = config.rollout
-    env_name = config.pretrain.env
-    files = snapshot_files(out, cfg.n_snapshots) if method == "ours" else []
-    made_with = {"env": env_name, "method": method, "rollout": to_dict(cfg)}
-    if _reusable(path, made_with, files, force):
-        dataset = data.Dataset.load(path)
-    else:
-        if method == "ours":
-            policies = data.snapshot_policies(files, cfg.deterministic, cfg.seed)
-            source = {"policy": "sac-snapshots", "files": [f.name for f in files], "seed": cfg.seed,
-                      "deterministic": cfg.deterministic}
-        else:
-            env = envs.make(env_name)
-            policies = [data.random_policy(env, np.random.default_rng(cfg.seed))]
-            env.close()
-            source = {"policy": "uniform-random", "seed": cfg.seed}
-        dataset = data.collect(env_name, policies, cfg.n_pairs, seed=data.rollout_seed(cfg.seed), source=source)
-        dataset.save(path)
-        provenance.stamp(path, made_with, files)
+    files = snapshot_files(out, cfg.n_snapshots) if method != "random" else []
+    path = out / "datasets" / f"{method}.h5"
+    dataset = collect_dataset(config.pretrain.env, method, cfg, path, files, force=force)
     cov = data.coverage(dataset, coverage_edges(config.pretrain.env))
     write_json_atomic(out / "datasets" / f"coverage_{method}.json", cov)
     _log(f"dataset {path} ({method}):\n{data.format_coverage(cov)}")
@@ -111,58 +125,61 @@ def rollout(config: RunConfig, out: Path, method: str = "ours", force: bool = Fa
 
 
 def train(config: RunConfig, out: Path, method: str = "ours", force: bool = False) -> Path:
-    """Stage 2: the autoencoder on the dataset of ``method``; returns the decoder file.
+    """Stage 2 of a run: the decoder of ``method`` from its dataset (:func:`train_decoder`)."""
+    return train_decoder(config, method, out / "datasets" / f"{method}.h5", out / "decoders" / f"{method}.pt",
+                         force=force)
 
-    With ``select.candidates`` > 1, one autoencoder per candidate seed is trained (kept in
-    ``decoders/candidates/``), each is driven by the simulated human on the selection placements, and the one
-    with the lowest mean final error becomes the decoder; ``decoders/selection_{method}.json`` records the
-    scores. An existing decoder is reused only if it was made with this run's settings from the same dataset
+
+def train_decoder(config: RunConfig, method: str, dataset_file: Path, path: Path, force: bool = False) -> Path:
+    """The autoencoder on the dataset ``dataset_file`` of ``method``; returns the decoder file ``path``.
+
+    With ``select.candidates`` > 1, one autoencoder per candidate seed is trained (kept in ``candidates/`` beside
+    ``path``), each is driven by the simulated human on the selection placements, and the one with the lowest
+    mean final error becomes the decoder; ``selection_<name>.json`` beside ``path`` records the scores. An
+    existing decoder is reused only if it was made with these settings from the same dataset
     (:mod:`ula.provenance`).
     """
-    path = out / "decoders" / f"{method}.pt"
     sel = config.select
-    record_path = out / "decoders" / f"selection_{method}.json"
+    record_path = path.with_name(f"selection_{path.stem}.json")
     if sel.candidates == 1:
         record_path.unlink(missing_ok=True)  # no stale record of an earlier selection
-        return _train_one(config, out, method, config.latent.seed, path, force=force)
-    dataset_file = out / "datasets" / f"{method}.h5"
+        return _train_one(config, method, config.latent.seed, dataset_file, path, force=force)
     made_with = {"env": config.pretrain.env, "method": method, "latent": to_dict(config.latent),
                  "select": to_dict(sel), "human": to_dict(config.eval.human)}
     if _reusable(path, made_with, [dataset_file], force):
         return path
     ecfg = dataclasses.replace(config.eval, n_placements=sel.n_placements, placement_seed=sel.placement_seed)
-    scores, seeds = [], []
+    scores, candidate_seeds = [], []
     for i in range(sel.candidates):
-        seed = config.latent.seed + 1000 * i
-        candidate = _train_one(config, out, method, seed, out / "decoders" / "candidates" / f"{method}_{i}.pt",
+        seed = seeds.candidate(config.latent.seed, i)
+        candidate = _train_one(config, method, seed, dataset_file, path.parent / "candidates" / f"{path.stem}_{i}.pt",
                                force=force)
         result = evaluate_decoder(config.pretrain.env, candidate, ecfg, label=f"select {method} {i}")
         scores.append(result["mean_final_error"])
-        seeds.append(seed)
+        candidate_seeds.append(seed)
         _log(f"candidate {i} (seed {seed}): selection final error {scores[-1] * 100:.2f} cm")
     best = int(np.argmin(scores))
-    record = {"chosen": best, "seeds": seeds, "mean_final_error": scores, "config": to_dict(sel)}
+    record = {"chosen": best, "seeds": candidate_seeds, "mean_final_error": scores, "config": to_dict(sel)}
     write_json_atomic(record_path, record)
     with atomic_path(path) as tmp:  # an interrupted copy never leaves a partial decoder behind
-        shutil.copyfile(out / "decoders" / "candidates" / f"{method}_{best}.pt", tmp)
+        shutil.copyfile(path.parent / "candidates" / f"{path.stem}_{best}.pt", tmp)
     provenance.stamp(path, made_with, [dataset_file])
     _log(f"decoder {path}: candidate {best} of {sel.candidates}")
     return path
 
 
-def _train_one(config: RunConfig, out: Path, method: str, seed: int, path: Path, force: bool = False) -> Path:
-    """One autoencoder on the dataset of ``method`` with latent seed ``seed``, saved to ``path`` (reused if made
-    with these settings from the same dataset)."""
-    dataset_file = out / "datasets" / f"{method}.h5"
+def _train_one(config: RunConfig, method: str, seed: int, dataset_file: Path, path: Path, force: bool = False
+               ) -> Path:
+    """One autoencoder on ``dataset_file`` with latent seed ``seed``, saved to ``path`` (reused if made with these
+    settings from the same dataset)."""
     made_with = {"env": config.pretrain.env, "method": method,
                  "latent": to_dict(dataclasses.replace(config.latent, seed=seed))}
     if _reusable(path, made_with, [dataset_file], force):
         return path
     dataset = data.Dataset.load(dataset_file)
-    env = envs.make(config.pretrain.env)
-    cfg = dataclasses.replace(config.latent, latent_dim=env.unwrapped.latent_dim, seed=seed)
-    decoder, stats = latent.train(dataset, cfg, env.unwrapped.qd_limit)
-    env.close()
+    task = registry.task(config.pretrain.env)
+    cfg = dataclasses.replace(config.latent, latent_dim=task.latent_dim, seed=seed)
+    decoder, stats = latent.train(dataset, cfg, task.qd_limit)
     decoder.save(path)
     provenance.stamp(path, made_with, [dataset_file])
     _log(f"decoder {path}: reconstruction loss {stats['train_loss']:.4f} (normalised units), "
@@ -170,11 +187,11 @@ def _train_one(config: RunConfig, out: Path, method: str, seed: int, path: Path,
     return path
 
 
-def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, label: str = "eval", workers: int = 1
-                     ) -> dict[str, Any]:
+def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, label: str = "eval", workers: int = 1,
+                     progress: bool = True) -> dict[str, Any]:
     """Evaluate one decoder file with the simulated human (on ``workers`` processes)."""
     decoder = latent.load_decoder(decoder_path, env_id=envs.env_id(env_name))
-    return evaluate(env_name, decoder, config, label=label, workers=workers)
+    return evaluate(env_name, decoder, config, label=label, workers=workers, progress=progress)
 
 
 def _timed(timings: dict[str, float], name: str, fn, *args, **kwargs):

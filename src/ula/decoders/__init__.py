@@ -9,13 +9,13 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from ula.envs import ENVIRONMENTS
+from ula.envs import registry
 
 
 def bundled(env_id: str) -> Path | None:
     """The decoder file shipped for the task with Gymnasium id ``env_id``, or None."""
-    name = next((n for n, i in ENVIRONMENTS.items() if i == env_id), None)
-    if name is None:
+    task = registry.builtin(env_id)
+    if task is None:
         return None
-    path = Path(str(resources.files(__name__) / f"{name}.pt"))
+    path = Path(str(resources.files(__name__) / f"{task.name}.pt"))
     return path if path.is_file() else None

@@ -1,7 +1,7 @@
 """Collect demonstration datasets: participants x task scripts -> :class:`DemoDataset` (the ula dataset format).
 
 Episodes cycle through the participants (episode i: participant i mod n); each is reset with seed
-``seed * 100_000 + i`` (placement, start state) and runs its script to the end or to the env's time limit.
+``seeds.demo_episodes(seed) + i`` (placement, start state) and runs its script to the end or to the env's time limit.
 Actions are the joint velocities sent to the arm (after the command guard). Gaussian noise of std ``sigma``
 rad/s is then added to the *recorded* actions and clipped to the action space, as the paper added noise to the
 demonstrated actions; the states stay those of the executed demonstration (``noise_in_execution=True`` sends
@@ -17,7 +17,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ula import envs
+from ula import envs, seeds
 from ula.data import Dataset
 from ula.demos.participants import kinesthetic_participants, teleop_participants
 from ula.demos.tasks import SCRIPTS
@@ -88,11 +88,9 @@ def run_episode(env: envs.PandaTaskEnv, participant: Any, script_rng: np.random.
 
 
 def _task_name(env: envs.PandaTaskEnv) -> str:
-    for name, cls in (("opening", envs.OpeningEnv), ("pouring", envs.PouringEnv), ("pushing", envs.PushingEnv),
-                      ("reaching", envs.ReachingEnv), ("scooping", envs.ScoopingEnv)):
-        if isinstance(env, cls):
-            return name
-    raise ConfigError(f"no demonstrator for {type(env).__name__}; demonstrators exist for {', '.join(SCRIPTS)}")
+    if not env.task.demonstrator:
+        raise ConfigError(f"no demonstrator for '{env.task.name}'; demonstrators exist for {', '.join(SCRIPTS)}")
+    return env.task.name
 
 
 def collect_demos(env_name: str, kind: str, n_pairs: int, seed: int, sigma: float = 0.0,
@@ -130,7 +128,7 @@ def collect_demos(env_name: str, kind: str, n_pairs: int, seed: int, sigma: floa
         script_rng = np.random.default_rng([seed, 4, episode])
         if noise_in_execution and sigma > 0:
             participant = _Noisy(participant, sigma, noise_rng)
-        rec, ep_goals = run_episode(env, participant, script_rng, seed=seed * 100_000 + episode)
+        rec, ep_goals = run_episode(env, participant, script_rng, seed=seeds.demo_episodes(seed) + episode)
         obs_l += rec["obs"]
         act_l += rec["act"]
         next_l += rec["next"]

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ula.envs import PandaTaskEnv, pushing
+from ula.envs import TASKS, PandaTaskEnv, pushing
 from ula.envs.arm import ArmKinematics, Pose, rot_axis, rot_z
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -205,7 +205,7 @@ class PushingScript(Script):
         rot = self.kin.home_rot
         b = self.ball()
         if rng.uniform() < 0.5:
-            goal = np.array(pushing.GOAL_POSITIONS[rng.integers(3)], dtype=np.float64)
+            goal = np.array(TASKS["pushing"].goals[rng.integers(3)], dtype=np.float64)
         else:
             ang, dist = rng.uniform(-np.pi, np.pi), rng.uniform(0.08, 0.2)
             goal = np.clip(b + dist * np.array([np.cos(ang), np.sin(ang)]), [0.32, -0.28], [0.72, 0.28])

@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from ula.envs import robot
+from ula.envs.registry import MAX_JOINT_SPEED, TaskInfo
 from ula.errors import RenderError
 
 
@@ -58,7 +59,8 @@ class StateLayout:
 class PandaTaskEnv(gym.Env):
     """Base class of the Panda tasks. Subclasses describe the scene and the objects.
 
-    Subclasses set :attr:`scene_xml`, :attr:`object_names`, :attr:`entropy_names`, :attr:`error_names`,
+    Subclasses set :attr:`task` (their entry of :mod:`ula.envs.registry`: latent size, goals, evaluation starts,
+    coverage bins, reach weight), :attr:`scene_xml`, :attr:`object_names`, :attr:`entropy_names`, :attr:`error_names`,
     :attr:`contact_sites`, :attr:`placement_range`, :attr:`placement_body` and implement :meth:`reset_objects`
     and :meth:`object_state` (and :meth:`apply_placement` where a placement is more than one body's pose).
 
@@ -76,13 +78,7 @@ class PandaTaskEnv(gym.Env):
     entropy_names: tuple[str, ...] = ()
     error_names: tuple[str, ...] = ()
     contact_sites: tuple[str, ...] = ()
-    latent_dim: int = 1
-    reach_weight: ClassVar[float] = 1.0
-    """Weight of the reach term in this scene's intrinsic reward (``reward.distance_weight``; 1 in the paper),
-    which the presets take unless they set it. Scenes whose entropy term rewards moving the hand anywhere
-    (the hand's own position in Reaching, the cup's mouth in Pouring), or where the hand must stay at a small
-    object to move it (the ball in Pushing), need a stronger pull back to the objects (docs/method.md,
-    "Environments")."""
+    task: TaskInfo
     placement_range: ClassVar[dict[str, tuple[float, float]]] = {}
     """p(M): uniform range per placement key ('x', 'y' in m, 'yaw' in rad), drawn per episode."""
     placement_body: str | None = None
@@ -91,7 +87,7 @@ class PandaTaskEnv(gym.Env):
     def __init__(
         self,
         control_hz: float = 10.0,
-        max_joint_speed: float = 1.0,
+        max_joint_speed: float = MAX_JOINT_SPEED,
         home_noise: float = 0.05,
         gripper: str = "closed",
         render_mode: str | None = None,
@@ -157,9 +153,25 @@ class PandaTaskEnv(gym.Env):
         """s_O, in the order of :attr:`object_names`, of ``data`` (default: the env's own)."""
         raise NotImplementedError
 
+    @property
+    def latent_dim(self) -> int:
+        return self.task.latent_dim
+
+    @property
+    def reach_weight(self) -> float:
+        return self.task.reach_weight
+
     def goals(self) -> list[np.ndarray]:
         """Goal object states (over :attr:`error_names`) used for evaluation."""
-        raise NotImplementedError
+        return [np.array(g) for g in self.task.goals]
+
+    def start_options(self) -> list[dict[str, Any]]:
+        """Reset options of the initial object states used for evaluation."""
+        return [dict(s) for s in self.task.starts]
+
+    def coverage_edges(self) -> np.ndarray:
+        """Histogram bins of the first error entry (dataset coverage)."""
+        return np.array(self.task.coverage_edges)
 
     # ----- gymnasium API -----
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -8,13 +8,12 @@ import mujoco
 import numpy as np
 
 from ula.envs.base import PandaTaskEnv
+from ula.envs.registry import TASKS
 from ula.envs.robot import ASSETS
 
 DRAWER_TRAVEL = 0.25  # m, slide-joint range
 # p(M): cabinet front-face centre (m, robot base frame) and yaw (rad) about the vertical.
 PLACEMENT_RANGE = {"x": (0.60, 0.72), "y": (-0.15, 0.15), "yaw": (-0.26, 0.26)}
-GOAL_OPENINGS = (0.06, 0.14, 0.22)  # m
-START_OPENINGS = (0.0, 0.125)  # m: closed and half-open, for evaluation
 
 
 class OpeningEnv(PandaTaskEnv):
@@ -34,7 +33,7 @@ class OpeningEnv(PandaTaskEnv):
     entropy_names = ("opening",)
     error_names = ("opening",)
     contact_sites = ("handle",)
-    latent_dim = 1
+    task = TASKS["opening"]
     placement_range = PLACEMENT_RANGE
     placement_body = "cabinet"
 
@@ -57,13 +56,3 @@ class OpeningEnv(PandaTaskEnv):
         data = self.data if data is None else data
         return np.concatenate([[data.qpos[self._drawer_qpos]], data.site_xpos[self._handle]])
 
-    def goals(self) -> list[np.ndarray]:
-        return [np.array([g]) for g in GOAL_OPENINGS]
-
-    def coverage_edges(self) -> np.ndarray:
-        """5 cm bins over the drawer's travel."""
-        return np.linspace(0.0, DRAWER_TRAVEL, round(DRAWER_TRAVEL / 0.05) + 1)
-
-    def start_options(self) -> list[dict[str, Any]]:
-        """Initial object states used for evaluation."""
-        return [{"opening": o} for o in START_OPENINGS]

@@ -8,17 +8,13 @@ import mujoco
 import numpy as np
 
 from ula.envs.base import PandaTaskEnv
+from ula.envs.registry import TASKS
 from ula.envs.robot import ASSETS
 
 CUP_HEIGHT = 0.10  # m, base to mouth
 BOWL_RIM = 0.05  # m, height of the bowl's rim above the table
 # p(M): bowl centre on the table (m, robot base frame).
 PLACEMENT_RANGE = {"x": (0.45, 0.62), "y": (-0.20, 0.20)}
-# Goal: the mouth 8 cm above the centre of the bowl's rim, the cup tilted past horizontal so that its mouth is
-# 3 cm below its base (tilt = arccos(-0.3) = 107 deg). Entries follow ``error_names``.
-GOAL_LIP_HEIGHT = -0.03  # m
-GOAL_MOUTH_ABOVE_BOWL = 0.08  # m
-GOAL_LIP_HEIGHTS = (GOAL_LIP_HEIGHT,)
 
 
 class PouringEnv(PandaTaskEnv):
@@ -43,8 +39,7 @@ class PouringEnv(PandaTaskEnv):
     entropy_names = ("lip_height", "mouth_dx", "mouth_dy", "mouth_dz")
     error_names = ("lip_height", "mouth_dx", "mouth_dy", "mouth_dz")
     contact_sites = ("bowl",)
-    latent_dim = 1
-    reach_weight = 5.0
+    task = TASKS["pouring"]
     placement_range = PLACEMENT_RANGE
     placement_body = "bowl"
 
@@ -77,14 +72,3 @@ class PouringEnv(PandaTaskEnv):
         mouth = data.site_xpos[self._mouth] - data.site_xpos[self._bowl]
         bowl = data.site_xpos[self._bowl]
         return np.array([CUP_HEIGHT * axis_z, *mouth, *base, np.arccos(axis_z), bowl[0], bowl[1]])
-
-    def goals(self) -> list[np.ndarray]:
-        return [np.array([h, 0.0, 0.0, GOAL_MOUTH_ABOVE_BOWL]) for h in GOAL_LIP_HEIGHTS]
-
-    def coverage_edges(self) -> np.ndarray:
-        """2.5 cm bins of the lip height, from pouring upside down (-0.10 m) to upright (+0.10 m)."""
-        return np.linspace(-CUP_HEIGHT, CUP_HEIGHT, 9)
-
-    def start_options(self) -> list[dict[str, Any]]:
-        """Initial object states used for evaluation: the cup upright in the hand at home (the only one)."""
-        return [{}]

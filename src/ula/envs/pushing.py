@@ -8,13 +8,12 @@ import mujoco
 import numpy as np
 
 from ula.envs.base import PandaTaskEnv
+from ula.envs.registry import TASKS
 from ula.envs.robot import ASSETS
 
 BALL_RADIUS = 0.03  # m
 # p(M): the ball's start spot on the table (m, robot base frame), drawn per episode.
 PLACEMENT_RANGE = {"x": (0.42, 0.56), "y": (-0.10, 0.10)}
-# Goal locations of the ball centre (m): far, left, right; at least 10 cm from every start spot.
-GOAL_POSITIONS = ((0.68, 0.0), (0.52, 0.24), (0.52, -0.24))
 
 
 class PushingEnv(PandaTaskEnv):
@@ -33,8 +32,7 @@ class PushingEnv(PandaTaskEnv):
     entropy_names = ("ball_x", "ball_y")
     error_names = ("ball_x", "ball_y")
     contact_sites = ("ball",)
-    latent_dim = 2
-    reach_weight = 5.0
+    task = TASKS["pushing"]
     placement_range = PLACEMENT_RANGE
 
     def __init__(self, **kwargs: Any) -> None:
@@ -57,14 +55,3 @@ class PushingEnv(PandaTaskEnv):
     def object_state(self, data: mujoco.MjData | None = None) -> np.ndarray:
         data = self.data if data is None else data
         return data.xpos[self._ball][:2].copy()
-
-    def goals(self) -> list[np.ndarray]:
-        return [np.array(g) for g in GOAL_POSITIONS]
-
-    def coverage_edges(self) -> np.ndarray:
-        """5 cm bins of the ball's x over the table in reach (0.3 to 0.8 m)."""
-        return np.linspace(0.3, 0.8, 11)
-
-    def start_options(self) -> list[dict[str, Any]]:
-        """Initial object states used for evaluation: the ball at the placement's spot (the only one)."""
-        return [{}]

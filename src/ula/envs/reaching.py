@@ -8,10 +8,9 @@ import mujoco
 import numpy as np
 
 from ula.envs.base import PandaTaskEnv
+from ula.envs.registry import TASKS
 from ula.envs.robot import ASSETS
 
-CUP_SPACING = 0.2  # m between neighbouring cups along the row
-TARGET_ABOVE_RIM = 0.03  # m: each cup's target is this far above the centre of its rim
 # p(M): the row's origin (middle cup's base centre, m, robot base frame) and yaw (rad) about the vertical.
 PLACEMENT_RANGE = {"x": (0.45, 0.60), "y": (-0.08, 0.08), "yaw": (-0.35, 0.35)}
 CUPS = ("cup1", "cup2", "cup3")
@@ -35,8 +34,7 @@ class ReachingEnv(PandaTaskEnv):
     entropy_names = ("ee_along", "ee_across", "ee_above")
     error_names = ("ee_along", "ee_across", "ee_above")
     contact_sites = CUPS
-    latent_dim = 1
-    reach_weight = 5.0
+    task = TASKS["reaching"]
     placement_range = PLACEMENT_RANGE
     placement_body = "cups"
 
@@ -56,15 +54,3 @@ class ReachingEnv(PandaTaskEnv):
         # Row frame axes: x across the row (away from the robot at yaw 0), y along it (toward cup 3), z up.
         cups = np.concatenate([data.xpos[c][:2] for c in self._cups])
         return np.concatenate([[rel[1], rel[0], rel[2]], cups])
-
-    def goals(self) -> list[np.ndarray]:
-        """End-effector at the target of cup 1, 2 and 3 (in ``ee_*`` coordinates)."""
-        return [np.array([k * CUP_SPACING, 0.0, 0.0]) for k in (-1, 0, 1)]
-
-    def coverage_edges(self) -> np.ndarray:
-        """5 cm bins of ``ee_along`` over +-0.3 m (the three cups sit at -0.2, 0 and 0.2 m)."""
-        return np.linspace(-0.3, 0.3, 13)
-
-    def start_options(self) -> list[dict[str, Any]]:
-        """Initial object states used for evaluation: nothing to set (the only start)."""
-        return [{}]

@@ -15,7 +15,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ula.envs import robot
+from ula.envs import registry, robot
 from ula.envs.base import PandaTaskEnv
 from ula.envs.scene_spec import AXES, FREE_KEYS, SceneSpec, read_fields, spec_error, spec_file
 from ula.files import write_text_atomic
@@ -178,8 +178,7 @@ class SceneEnv(PandaTaskEnv):
         self.entropy_names = s.entropy
         self.error_names = s.error
         self.contact_sites = s.contact_sites
-        self.reach_weight = s.reach_weight
-        self.latent_dim = s.latent_dim
+        self.task = registry.task(spec_path)
         self.placement_range = dict(s.placement)
         self.placement_body = s.placement_body
         kwargs.setdefault("gripper", s.gripper)
@@ -246,12 +245,3 @@ class SceneEnv(PandaTaskEnv):
                 mat = data.xmat[idx]
                 out[i] = np.arctan2(mat[3], mat[0])  # heading of the body's x axis
         return out
-
-    def goals(self) -> list[np.ndarray]:
-        return [np.array(g) for g in self.spec_data.goals]
-
-    def coverage_edges(self) -> np.ndarray:
-        return np.array(self.spec_data.coverage_edges)
-
-    def start_options(self) -> list[dict[str, Any]]:
-        return [dict(s) for s in self.spec_data.starts]

@@ -32,8 +32,8 @@ from ula.errors import EnvironmentSpecError
 
 ID_PREFIX = "ula/Scene-"
 SPEC_FILES = ("scene.toml", "scene.json")
-FIELDS = ("name", "objects", "latent_dim", "gripper", "state", "entropy", "error", "contact_sites", "reach_weight",
-          "placement", "initial", "goals", "starts", "coverage")
+FIELDS = ("name", "objects", "latent_dim", "gripper", "state", "entropy", "error", "unit", "contact_sites",
+          "reach_weight", "placement", "initial", "goals", "starts", "coverage")
 REQUIRED = ("name", "objects", "state", "entropy", "error", "contact_sites", "goals", "coverage")
 AXES = {"x": 0, "y": 1, "z": 2}
 FREE_KEYS = ("x", "y", "yaw")
@@ -63,6 +63,7 @@ class SceneSpec:
     state: tuple[StateEntry, ...]
     entropy: tuple[str, ...]
     error: tuple[str, ...]
+    unit: str
     contact_sites: tuple[str, ...]
     reach_weight: float
     placement_body: str | None
@@ -231,6 +232,9 @@ def _parse(file: Path, raw: dict[str, Any]) -> dict[str, Any]:
     state = _state(file, raw["state"])
     names = [e.name for e in state]
     error = _run(file, "error", raw["error"], names)
+    unit = raw.get("unit", "")
+    if not isinstance(unit, str):
+        raise spec_error(file, "unit", f"must be a string (the state error's unit, e.g. 'm' or 'rad'), got {unit!r}")
 
     placement, body = {}, None
     if "placement" in raw:
@@ -287,7 +291,7 @@ def _parse(file: Path, raw: dict[str, Any]) -> dict[str, Any]:
 
     return {
         "path": file, "name": name, "objects": objects, "latent_dim": int(latent_dim), "gripper": gripper,
-        "state": state, "entropy": _run(file, "entropy", raw["entropy"], names), "error": error,
+        "state": state, "entropy": _run(file, "entropy", raw["entropy"], names), "error": error, "unit": unit,
         "contact_sites": _names(file, "contact_sites", raw["contact_sites"]), "reach_weight": reach_weight,
         "placement_body": body,
         "placement": placement, "initial_prob": prob, "initial": initial, "goals": tuple(out_goals),

@@ -8,13 +8,12 @@ import mujoco
 import numpy as np
 
 from ula.envs.base import PandaTaskEnv
+from ula.envs.registry import TASKS
 from ula.envs.robot import ASSETS
 
 LID_RANGE = 1.9  # rad, hinge range (0 = closed)
 # p(M): box front-face centre (m, robot base frame) and yaw (rad) about the vertical.
 PLACEMENT_RANGE = {"x": (0.50, 0.58), "y": (-0.15, 0.15), "yaw": (-0.26, 0.26)}
-GOAL_ANGLES = (0.4, 0.8, 1.2)  # rad
-START_ANGLES = (0.0, 0.9)  # rad: closed and about half open, for evaluation
 
 
 class ScoopingEnv(PandaTaskEnv):
@@ -36,7 +35,7 @@ class ScoopingEnv(PandaTaskEnv):
     entropy_names = ("lid_angle",)
     error_names = ("lid_angle",)
     contact_sites = ("lid_edge",)
-    latent_dim = 1
+    task = TASKS["scooping"]
     placement_range = PLACEMENT_RANGE
     placement_body = "box"
 
@@ -58,14 +57,3 @@ class ScoopingEnv(PandaTaskEnv):
     def object_state(self, data: mujoco.MjData | None = None) -> np.ndarray:
         data = self.data if data is None else data
         return np.concatenate([[data.qpos[self._lid_qpos]], data.site_xpos[self._edge]])
-
-    def goals(self) -> list[np.ndarray]:
-        return [np.array([g]) for g in GOAL_ANGLES]
-
-    def coverage_edges(self) -> np.ndarray:
-        """0.2 rad bins over the hinge's range (the last bin 0.1 rad)."""
-        return np.append(np.arange(0.0, LID_RANGE, 0.2), LID_RANGE)
-
-    def start_options(self) -> list[dict[str, Any]]:
-        """Initial object states used for evaluation."""
-        return [{"lid_angle": a} for a in START_ANGLES]

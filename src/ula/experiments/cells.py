@@ -1,6 +1,7 @@
 """The grid of the paper's comparison and the work of each task in it.
 
-A *cell* is (environment, method, seed) -> dataset -> decoder -> evaluation -> ``result.json``. Upstream artifacts
+A *cell* is (environment, method, seed) -> dataset -> decoder -> evaluation -> ``result.json``, made by the stage
+functions of :mod:`ula.pipeline` (the same as ``ula run``'s) with the cell's paths and seeds. Upstream artifacts
 that several cells share are tasks of their own, made once: pre-training per (env, seed) for Ours and, on
 Reaching, for Ours + Teleop (replay buffer seeded with the Teleop demonstrations), and each demonstration dataset.
 
@@ -24,30 +25,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from ula import data, envs, latent, pipeline
+from ula import data, latent, pipeline, seeds
 from ula.config import RunConfig, load_preset, to_dict
+from ula.envs import registry
 from ula.errors import ConfigError
-from ula.evaluate import evaluate
 from ula.files import atomic_path, write_json_atomic
 from ula.pretrain import PretrainConfig
 
-ENVIRONMENTS = ("opening", "pouring", "scooping", "pushing", "reaching")
-MAIN_ENVIRONMENTS = ("opening", "pouring", "scooping", "pushing")
+ENVIRONMENTS = tuple(registry.TASKS)
+MAIN_ENVIRONMENTS = registry.in_comparison("main")
 """The paper's first comparison (Fig. 3); Reaching is its follow-up (Fig. 4)."""
-UNITS = {"opening": "m", "pouring": "m", "scooping": "rad", "pushing": "m", "reaching": "m"}
-"""Unit of each environment's state error (drawer opening, cup mouth/lip, lid angle, ball, end-effector)."""
 
 KINESTHETIC_RATIO = 23.5 / 14.0
 TELEOP_RATIO = 16.3 / 14.0
 """Dataset sizes relative to Ours' (the paper: |D| = 14k Ours, 23.5k Kinesthetic, 16.3k Teleop)."""
 
-# collect_demos resets episode i with seed * 100_000 + i: seeds from 20 put the demonstrations at 2,000,000 and
-# above, clear of the rollouts (500,000 + 10,000 s + i) and of the evaluation episodes (1,000,000 + i).
-DEMO_SEED_BASE = 20
-PLACEMENT_STRIDE = 1_000
-"""Evaluation placement seeds of seed s start at 1,000,000 + 1,000 s (episode i resets with that + i)."""
 
 
 @dataclass(frozen=True)
@@ -116,11 +108,11 @@ class ReproduceConfig:
     def run_config(self, env: str, seed: int) -> RunConfig:
         """The run config of one (env, seed): the run preset, no progress bars, the seed's evaluation placements.
 
-        Each seed is evaluated on placements of its own (placement seed + ``PLACEMENT_STRIDE`` x seed), the same
-        for every method, so the pooled episodes span ``seeds`` x ``n_placements`` placements.
+        Each seed is evaluated on placements of its own (:func:`ula.seeds.reproduce_placements`), the same for
+        every method, so the pooled episodes span ``seeds`` x ``n_placements`` placements.
         """
         config = load_preset(self.run_preset, env, seed)
-        placement_seed = config.eval.placement_seed + PLACEMENT_STRIDE * seed
+        placement_seed = seeds.reproduce_placements(config.eval.placement_seed, seed)
         return dataclasses.replace(config, pretrain=dataclasses.replace(config.pretrain, progress=False),
                                    eval=dataclasses.replace(config.eval, placement_seed=placement_seed))
 
@@ -243,7 +235,7 @@ def _demos(task: Task, config: ReproduceConfig, out: Path) -> None:
     from ula import demos  # scripted demonstrators
 
     m = METHODS[task.name]
-    dataset = demos.collect_demos(task.env, m.demo_kind, config.n_pairs(task.name), seed=DEMO_SEED_BASE + task.seed,
+    dataset = demos.collect_demos(task.env, m.demo_kind, config.n_pairs(task.name), seed=seeds.reproduce_demos(task.seed),
                                   sigma=m.sigma)
     # The demo file may be completed in more than one write: finish it aside, then rename it into place.
     with atomic_path(output(task, out)) as part:
@@ -258,68 +250,50 @@ def dataset_path(out: Path, env: str, method: str, seed: int) -> Path:
 
 
 def cell_dataset(config: ReproduceConfig, out: Path, env: str, method: str, seed: int) -> data.Dataset:
-    """The cell's dataset: demonstrations, rollouts of the pre-trained snapshots, or of the random policy."""
+    """The cell's dataset: demonstrations, or rollouts of the pre-trained snapshots or of the random policy
+    (:func:`ula.pipeline.collect_dataset`, as ``ula run`` collects them)."""
     m = METHODS[method]
     path = dataset_path(out, env, method, seed)
-    if m.source == "demos" or path.exists():
+    if m.source == "demos":
         return data.Dataset.load(path)
     run = config.run_config(env, seed)
-    n_pairs = config.n_pairs(method)
-    if m.source == "policy":
-        files = pipeline.snapshot_files(seed_dir(out, env, seed) / method, run.rollout.n_snapshots)
-        policies = data.snapshot_policies(files, run.rollout.deterministic, run.rollout.seed)
-        source = {"policy": "sac-snapshots", "method": method, "files": [f.name for f in files], "seed": seed,
-                  "deterministic": run.rollout.deterministic}
-    else:
-        env_ = envs.make(env)
-        policies = [data.random_policy(env_, np.random.default_rng(seed))]
-        env_.close()
-        source = {"policy": "uniform-random", "method": method, "seed": seed}
-    dataset = data.collect(env, policies, n_pairs, seed=data.rollout_seed(seed), source=source)  # as ``ula run``
-    dataset.save(path)
-    return dataset
+    cfg = dataclasses.replace(run.rollout, n_pairs=config.n_pairs(method))
+    files = (pipeline.snapshot_files(seed_dir(out, env, seed) / method, cfg.n_snapshots) if m.source == "policy"
+             else [])
+    return pipeline.collect_dataset(env, "random" if m.source == "random" else method, cfg, path, files)
 
 
 def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: int,
              human_threads: int | None = None) -> dict[str, Any]:
-    """dataset -> decoder (env's latent size) -> simulated-human evaluation -> ``result.json``; returns the result."""
+    """dataset -> decoder -> simulated-human evaluation -> ``result.json`` (the stages of :mod:`ula.pipeline`);
+    returns the result."""
     start = time.time()
     run = config.run_config(env, seed)
-    folder = cell_dir(out, env, method, seed)
+    if human_threads is not None:  # identical results with any thread count; avoids oversubscribing the cores
+        human = dataclasses.replace(run.eval.human, threads=human_threads)
+        run = dataclasses.replace(run, eval=dataclasses.replace(run.eval, human=human))
     dataset = cell_dataset(config, out, env, method, seed)
     t_data = time.time()
-    decoder_path = folder / "decoder.pt"
-    env_ = envs.make(env)
-    latent_dim, qd_limit = env_.unwrapped.latent_dim, env_.unwrapped.qd_limit
-    env_.close()
-    train_loss = None
-    if decoder_path.exists():
-        decoder = latent.Decoder.load(decoder_path, env_id=envs.env_id(env))
-    else:
-        decoder, stats = latent.train(dataset, dataclasses.replace(run.latent, latent_dim=latent_dim), qd_limit)
-        decoder.save(decoder_path)
-        train_loss = stats["train_loss"]
+    decoder_path = pipeline.train_decoder(run, method, dataset_path(out, env, method, seed),
+                                          cell_dir(out, env, method, seed) / "decoder.pt")
     t_train = time.time()
-    eval_cfg = run.eval
-    if human_threads is not None:  # identical results with any thread count; avoids oversubscribing the cores
-        eval_cfg = dataclasses.replace(eval_cfg, human=dataclasses.replace(eval_cfg.human, threads=human_threads))
-    res = evaluate(env, decoder, eval_cfg, progress=False, label=f"{env}/{method}/seed{seed}")
+    res = pipeline.evaluate_decoder(env, decoder_path, run.eval, label=f"{env}/{method}/seed{seed}", progress=False)
     result = {
         "env": env,
         "method": method,
         "label": METHODS[method].label,
         "seed": seed,
         "preset": config.preset,
-        "unit": UNITS[env],
+        "unit": registry.TASKS[env].unit,
         "n_pairs": len(dataset),
         "dataset_source": dataset.source,
-        "train_loss": train_loss if train_loss is not None else decoder.meta.get("train_loss"),
+        "train_loss": latent.Decoder.load(decoder_path).meta.get("train_loss"),
         "metric": "final_error: |goal - final state|; closest_error: |goal - closest state| (paper's metric)",
         "final_error": res["final_error"],
         "closest_error": res["closest_error"],
         "episodes": [{k: e[k] for k in ("placement", "start", "goal", "final_error", "closest_error")}
                      for e in res["episodes"]],
-        "eval_config": to_dict(eval_cfg),
+        "eval_config": to_dict(run.eval),
         "seconds": {"dataset": round(t_data - start, 1), "train": round(t_train - t_data, 1),
                     "eval": round(time.time() - t_train, 1), "total": round(time.time() - start, 1)},
     }

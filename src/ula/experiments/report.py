@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 
 from ula.data import Dataset
+from ula.envs.registry import TASKS
 from ula.experiments import stats
-from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, UNITS, ReproduceConfig, cell_dir, dataset_path, grid
+from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, ReproduceConfig, cell_dir, dataset_path, grid
 from ula.files import write_json_atomic, write_text_atomic
 
 TELEOPS = ("teleop_0", "teleop_0.01", "teleop_0.1")
@@ -87,7 +88,7 @@ def results_table(config: ReproduceConfig, results: dict) -> tuple[str, list[dic
             f = np.array(list(final.get((env, method), {}).values()))
             c = np.array(list(closest.get((env, method), {}).values()))
             seeds = sum(1 for (e, m, _s) in results if e == env and m == method)
-            rec = {"env": env, "method": method, "seeds": seeds, "n": len(f), "unit": UNITS[env],
+            rec = {"env": env, "method": method, "seeds": seeds, "n": len(f), "unit": TASKS[env].unit,
                    "final_mean": float(f.mean()) if len(f) else None,
                    "final_std": float(f.std(ddof=1)) if len(f) > 1 else None,
                    "closest_mean": float(c.mean()) if len(c) else None,
@@ -95,7 +96,7 @@ def results_table(config: ReproduceConfig, results: dict) -> tuple[str, list[dic
             records.append(rec)
             lines.append(f"| {env} | {METHODS[method].label} | {seeds} | {rec['n']} | {_fmt(rec['final_mean'])} | "
                          f"{_fmt(rec['final_std'])} | {_fmt(rec['closest_mean'])} | {_fmt(rec['closest_std'])} | "
-                         f"{UNITS[env]} |")
+                         f"{TASKS[env].unit} |")
     return "\n".join(lines), records
 
 
@@ -130,7 +131,7 @@ def dataset_table(config: ReproduceConfig, out: Path) -> str:
                 continue
             pairs, moving, reach = np.mean(np.array(stats_), axis=0)
             lines.append(f"| {env} | {METHODS[method].label} | {len(stats_)} | {pairs:.0f} | {100 * moving:.1f} % | "
-                         f"{reach:.3f} | {UNITS[env]} |")
+                         f"{reach:.3f} | {TASKS[env].unit} |")
     return "\n".join(lines)
 
 
@@ -153,7 +154,7 @@ def figure(records: list[dict[str, Any]], path: Path) -> Path:
         ax.bar(x, means, yerr=sems, capsize=3, color=[colors(keys.index(r["method"])) for r in rows])
         ax.set_xticks(x, [METHODS[r["method"]].label for r in rows], rotation=60, ha="right", fontsize=7)
         ax.set_title(env)
-        ax.set_ylabel(f"final state error ({UNITS[env]})")
+        ax.set_ylabel(f"final state error ({TASKS[env].unit})")
         for xi, r in zip(x, rows):
             if r["n"] == 0:
                 ax.text(xi, 0, "n/a", ha="center", va="bottom", fontsize=7)
@@ -172,7 +173,7 @@ def claims_table(rows: list[stats.RowResult]) -> tuple[str, str]:
               "p (A>B) | Holm p (A>B) | verdict |"), "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         c = r.comparison
-        unit = UNITS[c.env]
+        unit = TASKS[c.env].unit
         verdict = r.verdict + (f" ({r.note})" if r.note else "")
         lines.append(f"| {c.claim} | {c.env} | {METHODS[c.better].label} < {METHODS[c.worse].label} | "
                      f"{_fmt(r.mean_better, unit=unit)} | {_fmt(r.mean_worse, unit=unit)} | {r.n_better} | {r.n_worse} | "
