@@ -280,6 +280,24 @@ def test_run_episode(opening_env, decoder_factory, make_human):
     assert set(np.unique(z)) <= {-1.0, 0.0, 1.0}
 
 
+def test_episode_effort_counts_what_the_human_did(decoder_factory):
+    """Input changes are counted from a released stick; a two-stroke search that found nothing is made once while
+    the state stays put (a still arm: every plan ends where it starts)."""
+    env = envs.make("opening")
+    still = decoder_factory(env, zero=True)
+    human = SimulatedHuman(env.unwrapped, still, HumanConfig(grid=3, horizon=1, replan_every=1, detour=2))
+    result = run_episode(env, human, GOAL, {"opening": 0.0}, seed=0)
+    assert (result["input_changes"], result["searches"], result["detours"]) == (0, 1, 0)
+    human.close()
+    moving = decoder_factory(env, seed=3, scale=3.0)
+    human = SimulatedHuman(env.unwrapped, moving, HumanConfig(grid=3, horizon=2))
+    result = run_episode(env, human, GOAL, {"opening": 0.0}, seed=0)
+    z = np.array([[0.0]] + result["z"])
+    assert result["input_changes"] == int((z[1:] != z[:-1]).sum()) > 0 and result["searches"] == 0
+    human.close()
+    env.close()
+
+
 def test_evaluate_with_a_still_arm_measures_the_start_error(decoder_factory):
     env = envs.make("opening")
     decoder = decoder_factory(env, zero=True)

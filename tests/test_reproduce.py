@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
+import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -178,6 +181,60 @@ def test_killed_task_leaves_no_half_written_result_and_resumes(tmp_path):
     assert json.loads((tmp_path / "second.json").read_text()) == {"task": "second"}
 
 
+# ----- Ray ---------------------------------------------------------------------------------------------------
+
+
+def _die_once(task: str, folder: Path, calls: Path) -> None:
+    """Task "a" kills its own worker process on its first attempt, as an out-of-memory kill or a lost node would."""
+    marker = folder / f"{task}.died"
+    if task == "a" and not marker.exists():
+        marker.write_text("")
+        os.kill(os.getpid(), signal.SIGKILL)
+    _write_task(task, folder, calls)
+
+
+@pytest.fixture(scope="module")
+def ray_instance():
+    """One local Ray instance for this module's tests (executors made while it runs use it and leave it)."""
+    from ula.experiments.ray_pool import RayExecutor
+
+    instance = RayExecutor(cpus=2)
+    yield instance
+    instance.shutdown()
+
+
+def test_ray_runs_the_graph_and_a_task_again_after_its_worker_died(tmp_path, ray_instance):
+    from ray import cloudpickle
+
+    from ula.experiments.ray_pool import RayExecutor
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray workers cannot import this test module
+    calls = tmp_path / "calls.txt"
+    deps = {"a": [], "b": ["a"], "c": ["b"], "bad": [], "after_bad": ["bad"]}
+    graph = TaskGraph(tasks={k: k for k in deps}, deps=lambda t: deps[t], output=lambda t: tmp_path / f"{t}.json",
+                      work=functools.partial(_die_once, folder=tmp_path, calls=calls))
+    lines: list[str] = []
+    outcomes = graph.run(jobs=2, log=lines.append, executor=RayExecutor())
+    assert {k: o.status for k, o in outcomes.items()} == {"a": DONE, "b": DONE, "c": DONE, "bad": FAILED,
+                                                           "after_bad": BLOCKED}
+    assert (tmp_path / "a.died").exists() and sorted(calls.read_text().split()) == ["a", "b", "bad", "c"]
+    assert outcomes["bad"].error == "RuntimeError: boom"  # the task's own error, in one line
+    assert json.loads((tmp_path / "c.json").read_text()) == {"task": "c"}
+
+
+def test_ray_gives_the_results_of_the_local_pool(tmp_path, ray_instance):
+    config = preset("quick", envs=("opening",), methods=("random",), seeds=2)
+    local = reproduce(config, tmp_path / "pool", jobs=2, log=lambda _: None)
+    on_ray = reproduce(config, tmp_path / "ray", jobs=2, log=lambda _: None, ray="local")
+    assert local["done"] == on_ray["done"] == 2 and on_ray["failed"] == 0
+    for seed in (0, 1):
+        a, b = (json.loads((out / "cells" / "opening" / "random" / f"seed{seed}" / "result.json").read_text())
+                for out in (tmp_path / "pool", tmp_path / "ray"))
+        assert a["final_error"] == b["final_error"] and a["closest_error"] == b["closest_error"]
+        assert a["train_loss"] == b["train_loss"]
+    assert json.loads((tmp_path / "ray" / "run.json").read_text())["history"][-1]["ray"] == "local"
+
+
 # ----- quick-preset smoke runs ------------------------------------------------------------------------------
 
 
@@ -225,15 +282,29 @@ def test_quick_all_methods_on_reaching(tmp_path):
     assert all(r["verdict"] in (stats.HOLDS, stats.FAILS, stats.INCONCLUSIVE) for r in claims["rows"])
     text = (out / "report.md").read_text()
     assert "Ours + Teleop" in text and "Kinesthetic" in text
+    assert "Teleop noise σ: sent to the arm" in text and "| reaching | Teleop σ=0.1 |" in text.split("## Simulated")[1]
+    result = json.loads((out / "cells" / "reaching" / "teleop_0.1" / "seed0" / "result.json").read_text())
+    assert result["human"] == "greedy" and result["humans"]["greedy"]["final_error"] == result["final_error"]
+    assert result["humans"]["two-stroke"]["eval_config"]["human"]["detour"] == cells.TWO_STROKE_DETOUR
+    assert {"mean_input_changes", "mean_searches", "mean_detours"} <= set(result["humans"]["two-stroke"])
+    demos = Dataset.load(out / "shared" / "reaching" / "seed0" / "demos" / "teleop_0.1.h5")
+    assert demos.source["noise_in_execution"] is True
 
 
-def test_full_preset_budget_and_per_seed_placements():
+def test_full_preset_is_ula_runs_default_with_per_seed_placements():
+    from ula.config import load_preset
+
     config = cells.preset("full")
-    assert config.seeds >= 5
+    assert config.seeds >= 5 and config.demo_noise == "execution"
     runs = [config.run_config("pushing", s) for s in range(config.seeds)]
     assert len({r.eval.placement_seed for r in runs}) == config.seeds  # each seed its own placements
     assert all(r.pretrain.seed == s for s, r in enumerate(runs))
-    assert runs[0].eval.human.grid_size(2) ** 2 <= 25 and runs[0].eval.human.grid_size(1) == 11
+    default = load_preset("default", "pushing", 1)  # the same SAC budget and simulated human as ``ula run``
+    assert runs[1].pretrain == dataclasses.replace(default.pretrain, progress=False)
+    assert runs[1].eval.human == default.eval.human and runs[1].rollout == default.rollout
+    assert set(cells.humans(runs[1])) == {"greedy", "two-stroke"} and cells.primary_human(runs[1]) == "two-stroke"
+    budget = cells.preset("budget").run_config("pushing", 0)  # the committed report's grid
+    assert budget.pretrain.total_steps == 16_000 and budget.eval.human.grid_size(2) ** 2 <= 25
     # the episode seeds of one seed's placements never reach the next seed's
     n_eps = runs[0].eval.n_placements * 2 * 3
     assert runs[0].eval.placement_seed + n_eps < runs[1].eval.placement_seed

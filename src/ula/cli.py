@@ -8,7 +8,7 @@
     ula demos ENV --kind teleop|kinesthetic --out DIR ...   scripted demonstrations -> DIR/datasets/<kind>[_sigma].h5
     ula teleop ENV [--decoder FILE] [--mode end-effector] ... drive the arm, gamepad or keys (docs/teleop.md)
     ula study metrics LOG...                                 user-study metrics of teleop session logs
-    ula reproduce --preset quick|full --out DIR ...          the paper's comparison, DIR/report.md (docs/reproduce.md)
+    ula reproduce --preset quick|budget|full --out DIR [--ray [ADDRESS]] ...  the paper's comparison, report.md
     ula export DECODER.pt|RUN_DIR [--out DIR]                decoders as ONNX graphs for the robot side
 
 Errors print one line (``ula: error: ...``) and exit with status 2; no traceback.
@@ -64,12 +64,19 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=count, default=None,
                    help="processes the episodes are shared among (default: every core; results do not depend on it)")
     p = sub.add_parser("reproduce", help="every environment x method x seed of the paper's comparison, then a report")
-    p.add_argument("--preset", choices=("quick", "full"), default="quick", help="quick (smoke) or full (hours)")
+    p.add_argument("--preset", choices=("quick", "budget", "full"), default="quick",
+                   help="quick (smoke), budget (a fifth of the SAC budget: 2 h on 2 cores) or full (as `ula run`)")
     p.add_argument("--out", type=Path, default=Path("runs/reproduce"), help="output directory (resumes)")
     p.add_argument("--envs", default=None, help="comma-separated subset of the environments")
     p.add_argument("--methods", default=None, help="comma-separated subset of the methods")
     p.add_argument("--seeds", type=count, default=None, help="number of seeds (0..N-1)")
-    p.add_argument("--jobs", type=count, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--demo-noise", choices=("execution", "labels"), default=None,
+                   help="where the Teleop noise enters: the executed motion (the paper's) or the recorded actions")
+    p.add_argument("--jobs", type=count, default=None,
+                   help="tasks at a time (default: one per core, or per CPU of the Ray cluster)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the tasks on Ray: a local instance, or the cluster at ADDRESS ('auto': this machine's); "
+                        "needs pip install -e \".[ray]\"")
     p = sub.add_parser("demos", help="scripted Teleop / Kinesthetic demonstrations and their coverage")
     p.add_argument("env", help="environment name (e.g. opening)")
     p.add_argument("--kind", choices=("teleop", "kinesthetic"), required=True, help="demonstrator")
@@ -105,8 +112,9 @@ def _dispatch(args: argparse.Namespace) -> int:
         def split(value: str | None) -> tuple[str, ...] | None:
             return tuple(x.strip() for x in value.split(",") if x.strip()) if value else None
 
-        grid = preset(args.preset, envs=split(args.envs), methods=split(args.methods), seeds=args.seeds)
-        summary = reproduce(grid, writable_dir(args.out), jobs=args.jobs)
+        grid = preset(args.preset, envs=split(args.envs), methods=split(args.methods), seeds=args.seeds,
+                      demo_noise=args.demo_noise)
+        summary = reproduce(grid, writable_dir(args.out), jobs=args.jobs, ray=args.ray)
         return 1 if summary["failed"] or summary["blocked"] else 0
     if args.command == "export":
         return _export(args)

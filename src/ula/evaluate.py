@@ -18,6 +18,10 @@ from ula.latent import DecoderFile
 from ula.processes import worker_init
 from ula.settings import Positive, Seed, settings
 
+EFFORT = ("input_changes", "searches", "detours")
+"""What the simulated human spent per episode (:func:`ula.human.run_episode`): input changes a person would
+make, and two-stroke searches made and plans followed, which a person could not."""
+
 
 @settings
 class EvalConfig:
@@ -87,6 +91,7 @@ class _Driver:
             "final_error": result["final_error"],
             "closest_error": result["closest_error"],
             "final_state": result["trajectory"][-1],
+            **{k: result[k] for k in EFFORT},
         }
 
     def close(self) -> None:
@@ -116,7 +121,8 @@ def evaluate(env_name: str, decoder: DecoderFile, config: EvalConfig, progress: 
     thread; every episode is the same as with one worker (episodes are independent and seeded by index).
 
     Returns:
-        dict with per-episode records and the mean / std of the final and the closest state error.
+        dict with per-episode records, the mean / std of the final and the closest state error, and the mean
+        effort per episode (``mean_<effort>`` for each of :data:`EFFORT`).
     """
     cases = _cases(env_name, config)
     n = len(cases)
@@ -153,6 +159,7 @@ def evaluate(env_name: str, decoder: DecoderFile, config: EvalConfig, progress: 
         "std_final_error": float(final.std(ddof=1)) if len(final) > 1 else 0.0,
         "mean_closest_error": float(closest.mean()),
         "std_closest_error": float(closest.std(ddof=1)) if len(closest) > 1 else 0.0,
+        **{f"mean_{k}": float(np.mean([e[k] for e in episodes])) for k in EFFORT},
         "n": len(episodes),
         "episodes": episodes,
     }

@@ -176,6 +176,10 @@ class SimulatedHuman:
         self._rest: tuple[np.ndarray, np.ndarray, float] | None = None
         self._plan: list[tuple[np.ndarray, float]] = []
         self._failed: tuple[np.ndarray, np.ndarray] | None = None
+        self.searches = 0
+        """Two-stroke searches this episode (each weighs every pair of strokes): effort a person could not spend."""
+        self.detours = 0
+        """Two-stroke plans followed this episode."""
 
     def plan_detour(self, goal: np.ndarray) -> bool:
         """Search the two-stroke plans; queue the best one if it brings the object closer to the goal by more than
@@ -187,6 +191,7 @@ class SimulatedHuman:
                                       and np.max(np.abs(obs - self._failed[0])) < DETOUR_RETRY):
             return False
         first, k = self.strokes[1:], len(self.strokes)  # strokes[0] is z = 0
+        self.searches += 1
         _, _, ends = self.simulate(goal, np.repeat(first[:, None], cfg.detour, axis=1))
         second = np.repeat(np.tile(self.strokes, (len(first), 1))[:, None], cfg.detour, axis=1)
         costs, errors, _ = self.simulate(goal, second, start=tuple(np.repeat(x, k, axis=0) for x in ends))
@@ -195,6 +200,7 @@ class SimulatedHuman:
             self._failed = (obs, np.array(goal, copy=True))
             return False
         strokes = cfg.detour // cfg.replan_every
+        self.detours += 1
         self._plan = [(first[best // k], costs[best])] * strokes + [(self.strokes[best % k], costs[best])] * strokes
         return True
 
@@ -234,8 +240,9 @@ def run_episode(env: Any, human: SimulatedHuman, goal: np.ndarray, options: dict
 
     Returns:
         dict with 'final_error' (distance between goal and final object state), 'closest_error' (the paper's
-        metric: distance to the closest object state reached), 'trajectory' (object error part per step)
-        and 'z' (inputs chosen).
+        metric: distance to the closest object state reached), 'trajectory' (object error part per step),
+        'z' (inputs chosen), and the effort: 'input_changes' (steps whose input differs from the one before,
+        starting from a released stick), 'searches' and 'detours' (two-stroke searches made and plans followed).
     """
     base: PandaTaskEnv = env.unwrapped
     obs, _ = env.reset(seed=seed, options=options)
@@ -254,9 +261,13 @@ def run_episode(env: Any, human: SimulatedHuman, goal: np.ndarray, options: dict
         done = terminated or truncated
     traj = np.array(trajectory)
     dist = np.linalg.norm(traj - goal, axis=1)
+    held = np.concatenate([np.zeros((1, human.decoder.latent_dim)), np.array(inputs)])
     return {
         "final_error": float(dist[-1]),
         "closest_error": float(dist.min()),
         "trajectory": traj.tolist(),
-        "z": np.array(inputs).tolist(),
+        "z": held[1:].tolist(),
+        "input_changes": int(np.any(held[1:] != held[:-1], axis=1).sum()),
+        "searches": human.searches,
+        "detours": human.detours,
     }

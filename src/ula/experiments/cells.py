@@ -29,6 +29,7 @@ from ula import data, latent, pipeline, seeds
 from ula.config import RunConfig, load_preset, to_dict
 from ula.envs import registry
 from ula.errors import ConfigError
+from ula.evaluate import EFFORT
 from ula.files import atomic_path, write_json_atomic
 from ula.pretrain import PretrainConfig
 
@@ -71,6 +72,11 @@ METHODS: dict[str, Method] = {m.key: m for m in (
 )}
 SEED_DEMOS = "teleop_0"
 """The demonstrations Ours + Teleop seeds its replay buffer with."""
+DEMO_NOISE = ("execution", "labels")
+"""Where the Teleop noise σ enters: 'execution' (the paper's: the participants' executed motion is noisy, so the
+recorded states follow the noisy commands) or 'labels' (added to the recorded actions alone)."""
+TWO_STROKE_DETOUR = 10
+"""Steps per stroke of the two-stroke human where the run preset's human is the greedy one (``default``'s)."""
 
 
 @dataclass(frozen=True)
@@ -78,7 +84,7 @@ class ReproduceConfig:
     """What ``ula reproduce`` runs."""
 
     preset: str = "full"
-    """Name of this reproduction preset (quick, full)."""
+    """Name of this reproduction preset (quick, budget, full)."""
     run_preset: str = "default"
     """ula.config preset (name or JSON file) giving each cell's pre-training, rollout, autoencoder and eval settings."""
     envs: tuple[str, ...] = ENVIRONMENTS
@@ -90,6 +96,8 @@ class ReproduceConfig:
     ours_pairs: int | None = None
     """|D| of Ours, the ablation and Ours + Teleop (None: the run preset's rollout.n_pairs); demonstrations scale
     from it in the paper's proportions."""
+    demo_noise: str = "execution"
+    """Where the Teleop noise σ enters the demonstrations (:data:`DEMO_NOISE`)."""
     test: str = "mannwhitney"
     """Statistical test of the claims: 'mannwhitney' or 'wilcoxon' (paired)."""
     alpha: float = 0.05
@@ -104,6 +112,8 @@ class ReproduceConfig:
                 raise ConfigError(f"unknown method '{m}'; use some of {', '.join(METHODS)}")
         if self.seeds < 1:
             raise ConfigError(f"seeds must be >= 1, got {self.seeds}")
+        if self.demo_noise not in DEMO_NOISE:
+            raise ConfigError(f"demo_noise must be one of {', '.join(DEMO_NOISE)}, got '{self.demo_noise}'")
 
     def run_config(self, env: str, seed: int) -> RunConfig:
         """The run config of one (env, seed): the run preset, no progress bars, the seed's evaluation placements.
@@ -127,8 +137,25 @@ class ReproduceConfig:
 
 PRESETS = {
     "quick": ReproduceConfig(preset="quick", run_preset="quick", seeds=1),
-    "full": ReproduceConfig(preset="full", run_preset="reproduce", seeds=5),
+    "budget": ReproduceConfig(preset="budget", run_preset="reproduce", seeds=5, demo_noise="labels"),
+    "full": ReproduceConfig(preset="full", run_preset="default", seeds=5),
 }
+"""``full``: every cell as ``ula run``'s ``default`` (its SAC budget and simulated human); ``budget``: the grid of
+``docs/reproduce/report.md``, sized to fit 2 hours of a 2-core machine (a fifth of the SAC budget, label noise);
+``quick``: a smoke test."""
+
+
+def humans(config: RunConfig) -> dict[str, Any]:
+    """Both simulated humans of a cell, by name: 'greedy' (the paper's: the best held input) and 'two-stroke' (also
+    plans two held inputs in a row); the run preset's own is one of them, the other differs in ``detour`` alone."""
+    own = config.eval.human
+    detour = own.detour or TWO_STROKE_DETOUR
+    return {"two-stroke": dataclasses.replace(own, detour=detour), "greedy": dataclasses.replace(own, detour=0)}
+
+
+def primary_human(config: RunConfig) -> str:
+    """The name of the run preset's own human, whose errors the results table and the claims use."""
+    return "two-stroke" if config.eval.human.detour else "greedy"
 
 
 def preset(name: str, **changes: Any) -> ReproduceConfig:
@@ -236,7 +263,7 @@ def _demos(task: Task, config: ReproduceConfig, out: Path) -> None:
 
     m = METHODS[task.name]
     dataset = demos.collect_demos(task.env, m.demo_kind, config.n_pairs(task.name), seed=seeds.reproduce_demos(task.seed),
-                                  sigma=m.sigma)
+                                  sigma=m.sigma, noise_in_execution=config.demo_noise == "execution")
     # The demo file may be completed in more than one write: finish it aside, then rename it into place.
     with atomic_path(output(task, out)) as part:
         dataset.save(part)
@@ -277,7 +304,15 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
     decoder_path = pipeline.train_decoder(run, method, dataset_path(out, env, method, seed),
                                           cell_dir(out, env, method, seed) / "decoder.pt")
     t_train = time.time()
-    res = pipeline.evaluate_decoder(env, decoder_path, run.eval, label=f"{env}/{method}/seed{seed}", progress=False)
+    by_human = {}
+    for name, human in humans(run).items():
+        ecfg = dataclasses.replace(run.eval, human=human)
+        r = pipeline.evaluate_decoder(env, decoder_path, ecfg, label=f"{env}/{method}/seed{seed} {name}",
+                                      progress=False)
+        by_human[name] = {**{k: r[k] for k in ("final_error", "closest_error", "episodes")},
+                          **{f"mean_{k}": r[f"mean_{k}"] for k in EFFORT}, "eval_config": to_dict(ecfg)}
+    primary = primary_human(run)
+    res = by_human[primary]
     result = {
         "env": env,
         "method": method,
@@ -293,7 +328,9 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
         "closest_error": res["closest_error"],
         "episodes": [{k: e[k] for k in ("placement", "start", "goal", "final_error", "closest_error")}
                      for e in res["episodes"]],
-        "eval_config": to_dict(run.eval),
+        "eval_config": res["eval_config"],
+        "human": primary,
+        "humans": {name: {k: v for k, v in h.items() if k != "episodes"} for name, h in by_human.items()},
         "seconds": {"dataset": round(t_data - start, 1), "train": round(t_train - t_data, 1),
                     "eval": round(time.time() - t_train, 1), "total": round(time.time() - start, 1)},
     }

@@ -26,6 +26,9 @@ from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, ReproduceConfig, c
 from ula.files import write_json_atomic, write_text_atomic
 
 TELEOPS = ("teleop_0", "teleop_0.01", "teleop_0.1")
+NOISE_TEXT = {"execution": "sent to the arm with each command, so the recorded states follow the noisy motion (as "
+                           "the paper describes its participants)",
+              "labels": "added to the recorded actions only; the states are those of the noise-free motion"}
 CLAIMS = {
     "C1": "Ours < Kinesthetic in every environment",
     "C2": "Teleop σ=0 < Ours",
@@ -98,6 +101,29 @@ def results_table(config: ReproduceConfig, results: dict) -> tuple[str, list[dic
                          f"{_fmt(rec['final_std'])} | {_fmt(rec['closest_mean'])} | {_fmt(rec['closest_std'])} | "
                          f"{TASKS[env].unit} |")
     return "\n".join(lines), records
+
+
+def humans_table(config: ReproduceConfig, results: dict) -> str:
+    """Markdown table: each cell's mean final error with both simulated humans, and the effort each spent."""
+    lines = [("| environment | method | greedy: final error | two-stroke: final error | input changes / episode "
+              "(greedy / two-stroke) | two-stroke searches / episode | unit |"), "|---|---|---|---|---|---|---|"]
+    for env in config.envs:
+        for method in config.methods:
+            cells = [r["humans"] for (e, m, _s), r in sorted(results.items()) if e == env and m == method
+                     and "humans" in r]
+            if env not in METHODS[method].envs or not cells:
+                continue
+
+            def mean(name: str, key: str, cells=cells) -> float:
+                if key == "final_error":
+                    return float(np.mean([x for c in cells for x in c[name][key]]))
+                return float(np.mean([c[name][key] for c in cells]))  # the same episodes per seed
+
+            lines.append(f"| {env} | {METHODS[method].label} | {_fmt(mean('greedy', 'final_error'))} | "
+                         f"{_fmt(mean('two-stroke', 'final_error'))} | {mean('greedy', 'mean_input_changes'):.1f} / "
+                         f"{mean('two-stroke', 'mean_input_changes'):.1f} | {mean('two-stroke', 'mean_searches'):.1f} | "
+                         f"{TASKS[env].unit} |")
+    return "\n".join(lines)
 
 
 def motion(dataset: Dataset, eps: float = 1e-3) -> tuple[float, float]:
@@ -193,6 +219,7 @@ def write(config: ReproduceConfig, out: Path, run_info: dict[str, Any]) -> Path:
     """Write ``out/report.md``, ``out/final_error.png`` and ``out/claims.json``; returns the report's path."""
     out = Path(out)
     results = load_results(config, out)
+    primary = "/".join(sorted({r["human"] for r in results.values() if "human" in r})) or "run preset's"
     table, records = results_table(config, results)
     fig_path = figure(records, out / "final_error.png")
     rows = stats.judge_rows(comparisons(config.envs), samples(results), config.test, config.alpha)
@@ -207,6 +234,8 @@ def write(config: ReproduceConfig, out: Path, run_info: dict[str, Any]) -> Path:
 Preset **{config.preset}** (cell settings: ula.config preset `{config.run_preset}`), environments
 {', '.join(config.envs)}, seeds 0..{config.seeds - 1}, |D| = {config.n_pairs('ours')} (Ours, ablation,
 Ours + Teleop), {config.n_pairs('kinesthetic')} (Kinesthetic), {config.n_pairs('teleop_0')} (Teleop).
+Teleop noise σ: {NOISE_TEXT[config.demo_noise]}. Results and claims use the {primary} simulated human;
+both humans are in "Simulated humans" below.
 
 **Wall time to compute the grid:** {computing:.1f} s ({computing / 3600:.2f} h), summed over the runs in this
 directory that computed tasks. **This run:** {run_info['wall_s']:.1f} s with {run_info['jobs']} worker process(es);
@@ -226,6 +255,16 @@ state|, *closest* = |goal - closest state reached| (the paper's metric). Units p
 
 Figure: mean final state error per environment and method; error bars are the standard error of the mean over
 seeds x episodes.
+
+## Simulated humans
+
+Each decoder driven by the paper's *greedy* human (the best input held over its look-ahead) and by the
+*two-stroke* one (when no held input helps, it also weighs every pair of inputs held one after the other), on the
+same episodes. Effort per episode: input changes a person would make, and the two-stroke searches, each of which
+weighs every pair of strokes, which a person could not. A planner strong enough makes even a decoder trained on
+random motion look usable; where the two-stroke column is far below the greedy one, the decoder needs planning.
+
+{humans_table(config, results)}
 
 ## Datasets
 

@@ -16,7 +16,7 @@ from ula.files import write_json_atomic
 
 # Fields that change what a cell computes: a directory made with other values is refused (envs, seeds and
 # methods may change: they only add or leave out cells).
-_IDENTITY = ("preset", "run_preset", "ours_pairs")
+_IDENTITY = ("preset", "run_preset", "ours_pairs", "demo_noise")
 
 
 def _log(msg: str) -> None:
@@ -34,15 +34,17 @@ def _check_dir(config: cells.ReproduceConfig, out: Path) -> None:
     write_json_atomic(path, dataclasses.asdict(config))
 
 
-def reproduce(config: cells.ReproduceConfig, out: Path, jobs: int | None = None,
-              log=_log) -> dict[str, Any]:
+def reproduce(config: cells.ReproduceConfig, out: Path, jobs: int | None = None, log=_log,
+              ray: str | None = None) -> dict[str, Any]:
     """Run (or resume) every cell of ``config`` under ``out`` and write ``out/report.md``.
 
     Args:
         config: the grid and its settings (see :func:`ula.experiments.cells.preset`).
         out: output directory (created); finished tasks found there are not redone.
-        jobs: worker processes (None: one per core; 1: in this process).
+        jobs: tasks at a time (None: one per core, or per CPU of the Ray cluster; 1 without Ray: in this process).
         log: receives progress lines.
+        ray: None: a local process pool; "local": Ray tasks on a local Ray instance; otherwise the address of a
+            Ray cluster (``out`` on storage every node sees), see :mod:`ula.experiments.ray_pool`.
 
     Returns:
         dict with the report's path, the wall time and the outcome of every task.
@@ -50,6 +52,12 @@ def reproduce(config: cells.ReproduceConfig, out: Path, jobs: int | None = None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _check_dir(config, out)
+    executor = None
+    if ray is not None:
+        from ula.experiments.ray_pool import RayExecutor
+
+        executor = RayExecutor(None if ray == "local" else ray, cpus=jobs)
+        jobs = jobs or executor.cpus
     jobs = jobs or default_jobs()
     start = time.time()
     tasks = cells.tasks(config)
@@ -60,8 +68,9 @@ def reproduce(config: cells.ReproduceConfig, out: Path, jobs: int | None = None,
         work=functools.partial(cells.execute, config=config, out=out, human_threads=1 if jobs > 1 else None),
     )
     n_cells = sum(t.kind == "cell" for t in tasks.values())
-    log(f"{len(tasks)} tasks ({n_cells} cells) in {out}, {jobs} worker(s)")
-    outcomes = graph.run(jobs, log=log)
+    where = "worker process(es)" if executor is None else f"Ray task(s) at a time ({ray})"
+    log(f"{len(tasks)} tasks ({n_cells} cells) in {out}, {jobs} {where}")
+    outcomes = graph.run(jobs, log=log, executor=executor)
     wall = time.time() - start
     count = {s: sum(o.status == s for o in outcomes.values()) for s in (DONE, CACHED, FAILED, BLOCKED)}
     errors = {k: o.error for k, o in outcomes.items() if o.status in (FAILED, BLOCKED)}
@@ -72,7 +81,7 @@ def reproduce(config: cells.ReproduceConfig, out: Path, jobs: int | None = None,
     # The last computation of every task, kept across runs that find it cached.
     computed = {**before.get("computed", {}), **{k: records[k] for k, o in outcomes.items() if o.status == DONE}}
     history.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(start)), "wall_s": round(wall, 1),
-                    "jobs": jobs, **count})
+                    "jobs": jobs, "ray": ray, **count})
     info = {"wall_s": wall, "jobs": jobs, **count, "errors": errors, "history": history}
     path = report.write(config, out, info)
     write_json_atomic(out / "run.json", {**info, "outcomes": records, "computed": computed})

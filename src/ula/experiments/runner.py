@@ -1,9 +1,11 @@
-"""Running a graph of tasks once each: on-disk caching, atomic outputs, a process pool across the cores.
+"""Running a graph of tasks once each: on-disk caching, atomic outputs, a pool of workers.
 
 A task is done when its output file exists. Every output is written to a temporary file in the same folder and
 renamed into place (``os.replace`` is atomic on POSIX), so a task killed midway leaves no half-written output and
 the next run does it again; finished tasks are skipped. Tasks run as soon as the tasks they depend on are done,
-in a pool of worker processes (``spawn``: no inherited threads), each with one torch thread.
+in a pool of worker processes (``spawn``: no inherited threads), each with one torch thread; or on any executor
+with ``submit`` and ``shutdown`` (:class:`ula.experiments.ray_pool.RayExecutor`: Ray tasks, on one machine or a
+cluster).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Generic, TypeVar
@@ -56,12 +58,15 @@ class TaskGraph(Generic[T]):
     work: Callable[[T], None]
     """Does one task; must be picklable (a module-level function or a functools.partial of one) for jobs > 1."""
 
-    def run(self, jobs: int | None = None, log: Callable[[str], None] = print) -> dict[str, Outcome]:
+    def run(self, jobs: int | None = None, log: Callable[[str], None] = print, executor: Executor | None = None
+            ) -> dict[str, Outcome]:
         """Run every task not done yet, each after its dependencies; returns the outcome of every task.
 
         Args:
-            jobs: worker processes (None: one per core); 1 runs the tasks in this process, in order.
+            jobs: tasks at a time (None: one per core); 1 without an executor runs the tasks in this process, in
+                order.
             log: receives one line per finished task.
+            executor: where the tasks run (None: a pool of ``jobs`` worker processes); shut down at the end.
         """
         jobs = jobs or default_jobs()
         outcomes: dict[str, Outcome] = {k: Outcome(CACHED) for k, t in self.tasks.items() if self.output(t).exists()}
@@ -90,7 +95,7 @@ class TaskGraph(Generic[T]):
             return out
 
         running: dict[Future, str] = {}
-        if jobs == 1:
+        if jobs == 1 and executor is None:
             while batch := ready():
                 for key in batch:
                     try:
@@ -100,8 +105,8 @@ class TaskGraph(Generic[T]):
             return outcomes
         import multiprocessing
 
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=worker_init)
+        pool = executor or ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                                               initializer=worker_init)
         try:
             while True:
                 for key in ready():
