@@ -200,6 +200,9 @@ MALFORMED = {
     "error": _set("error", ["door_angle", "handle_y"]),
     "contact_sites[0]": _set("contact_sites", ["knob"]),
     "reach_weight": _set("reach_weight", 0),
+    "unit": _set("unit", 3),
+    "starts[0].door": _set("starts", [{"door": True}]),  # strict: true is not a number
+    "placement.z": lambda r: r["placement"].__setitem__("z", [0.0, 0.1]),
     "goals[1]": _set("goals", [[0.4], [0.8, 0.1]]),
     "starts[0].drawer": _set("starts", [{"drawer": 0.0}]),
     "placement.body": lambda r: r["placement"].__setitem__("body", "door"),

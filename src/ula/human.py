@@ -34,7 +34,6 @@ import numpy as np
 from mujoco import rollout
 from pydantic import Field
 
-from ula.envs import robot
 from ula.envs.base import PandaTaskEnv
 from ula.errors import ConfigError
 from ula.latent import DecoderFile
@@ -153,12 +152,8 @@ class SimulatedHuman:
         costs, errors = np.empty(n), np.empty(n)
         for h in range(plans.shape[1]):
             actions = self.decoder(plans[:, h], obs)
-            previous = ctrl[:, env.arm_ctrl].copy()
-            for i in range(n):
-                ctrl[i, env.arm_ctrl] = robot.guard_velocity(actions[i], obs[i, :7], env.control_dt, env.qd_limit)
-            # As env.apply_command: the servo set-point rules (no wind-up, brake on release).
-            states[:, self._state_act] = env.servo.setpoint(
-                states[:, self._state_act], states[:, self._state_q], ctrl[:, env.arm_ctrl], previous)
+            ctrl[:, env.arm_ctrl], states[:, self._state_act] = env.commands(
+                actions, states[:, self._state_q], states[:, self._state_act], ctrl[:, env.arm_ctrl])
             control = np.repeat(ctrl[:, None, :], env.n_substeps, axis=1)
             traj, _ = self._pool.rollout(env.model, self._scratch, states, control, nstep=env.n_substeps)
             states = traj[:, -1]

@@ -207,16 +207,26 @@ class PandaTaskEnv(gym.Env):
         """The joint-velocity command (rad/s) that would be sent for ``action`` in the current state."""
         return robot.guard_velocity(action, self.joint_positions(), self.control_dt, self.qd_limit)
 
-    def apply_command(self, action: np.ndarray) -> np.ndarray:
-        """Guard a joint-velocity command and write it to the actuators; returns what was sent (rad/s).
+    def commands(self, actions: Any, q: np.ndarray, setpoints: np.ndarray, previous: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """What a command does to the arm, for a batch of n arm states: the guarded joint velocities (n, 7) and
+        the servo set-points (n, 7) to step from, given each state's joint positions, set-points and previous
+        command (:meth:`apply_command` for one state; the simulated human's look-ahead for many copies).
 
         The servo set-point follows :meth:`ula.envs.robot.Servo.setpoint`: no wind-up against contacts, and a
         command turning zero stops the arm where it is.
         """
-        qd = self.guard(action)
+        qd = np.array([robot.guard_velocity(a, qi, self.control_dt, self.qd_limit) for a, qi in zip(actions, q)])
+        return qd, self.servo.setpoint(setpoints, q, qd, previous)
+
+    def apply_command(self, action: np.ndarray) -> np.ndarray:
+        """Guard a joint-velocity command and write it to the actuators (:meth:`commands`); returns what was
+        sent (rad/s)."""
         d = self.data
-        d.act[self._arm_act] = self.servo.setpoint(d.act[self._arm_act], self.joint_positions(), qd,
-                                                   d.ctrl[self.arm_ctrl])
+        qd, setpoint = self.commands([action], self.joint_positions()[None], d.act[self._arm_act][None],
+                                     d.ctrl[self.arm_ctrl][None])
+        qd = qd[0]
+        d.act[self._arm_act] = setpoint[0]
         d.ctrl[self.arm_ctrl] = qd
         d.ctrl[self._gripper_ctrl] = robot.GRIPPER_OPEN if self.gripper_open else robot.GRIPPER_CLOSED
         return qd
