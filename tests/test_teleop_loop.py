@@ -223,3 +223,42 @@ def test_missing_gamepad_is_a_clear_error():
 
     with pytest.raises(DeviceError, match="not available"):
         GamepadDevice(GamepadConfig(name_contains="no such pad")).connect()
+
+
+# A pad numbered unlike the F310 (SDL's own layout for a virtual controller, the stick on the second stick's axes).
+OTHER_PAD = {"a": "b0", "b": "b1", "x": "b2", "y": "b3", "back": "b4", "guide": "b5", "start": "b6",
+             "leftstick": "b7", "rightstick": "b8", "leftshoulder": "b9", "rightshoulder": "b10", "leftx": "a3",
+             "lefty": "a4", "rightx": "a0", "righty": "a1", "lefttrigger": "a2", "righttrigger": "a5"}
+
+
+def _actions_of(dev: GamepadDevice, pad: VirtualGamepad, button: int) -> tuple[Action, ...]:
+    dev.read()
+    pad.press(button)
+    return dev.read().actions
+
+
+def test_a_pad_sdl_knows_is_read_through_its_mapping_not_the_f310_indices():
+    """Through SDL's game-controller mapping, RB, BACK and START are found whatever the pad's raw numbering; the
+    index fields (the F310's) still read a pad the same way with ``mapping = "indices"``."""
+    pad = VirtualGamepad(mapping=OTHER_PAD)
+    try:
+        dev = GamepadDevice()
+        dev.connect()
+        assert dev.layout == "SDL mapping"
+        assert _actions_of(dev, pad, 10) == (Action.TOGGLE,)  # its right shoulder
+        assert _actions_of(dev, pad, 4) == (Action.RESET,) and _actions_of(dev, pad, 6) == (Action.QUIT,)
+        assert _actions_of(dev, pad, 5) == ()  # the F310's RB index is this pad's guide button: nothing
+        pad.set_axis(3, 0.5)  # this pad's left stick x
+        pad.set_axis(4, -1.0)  # and y, pushed up
+        pad.set_axis(0, 0.9)  # the F310's stick axis: this pad's right stick, not read
+        sample = dev.read()
+        np.testing.assert_allclose(sample.raw, [0.5, 1.0], atol=1e-4)
+        by_index = GamepadDevice(GamepadConfig(mapping="indices"))
+        by_index.connect()
+        assert by_index.layout == "button indices" and _actions_of(by_index, pad, 5) == (Action.TOGGLE,)
+        np.testing.assert_allclose(by_index.read().raw, [0.9, 0.0], atol=1e-4)
+        pad.unplug()
+        assert not dev.read().connected  # unplugged: the mapping path reports it as the index path does
+    finally:
+        pad.unplug()
+        VirtualGamepad().unplug()  # the F310 mapping back for the other tests' virtual pads

@@ -1,6 +1,10 @@
 """Gamepad (any SDL joystick, through pygame) and keyboard input devices.
 
-Default layout: a Logitech F310 with its back switch on **X** (XInput), as SDL reports it on Linux:
+A pad SDL's game-controller mapping database knows (most common pads: Xbox, PlayStation, Switch, Logitech; more
+through ``SDL_GAMECONTROLLERCONFIG`` or ``SDL_GAMECONTROLLERCONFIG_FILE``, e.g. the community's
+``gamecontrollerdb.txt``) is read through that mapping: left stick, A, B, right shoulder, BACK and START by their
+names, whatever its raw numbering. Any other joystick is read by raw indices, by default those of a Logitech F310
+with its back switch on **X** (XInput), as SDL reports it on Linux:
 
 =============  ==========================  ===========================================
 control        SDL index                   does
@@ -13,8 +17,8 @@ BACK           button 6                    reset the scene
 START          button 7                    quit the session
 =============  ==========================  ===========================================
 
-Other pads, or the F310 on another OS or in D mode, number their controls differently: every index is a field of
-:class:`GamepadConfig`. Keyboard fallback (:class:`KeyboardDevice`, a small desktop window; without a desktop,
+For a joystick SDL has no mapping for, every index is a field of :class:`GamepadConfig` (``mapping = "indices"``
+uses them even where SDL has a mapping). Keyboard fallback (:class:`KeyboardDevice`, a small desktop window; without a desktop,
 :class:`ula.teleop.web.BrowserKeyboardDevice` reads the browser view's page): the keys of
 :data:`ula.teleop.devices.KEY_AXES` and :data:`ula.teleop.devices.KEY_ACTIONS`.
 """
@@ -24,7 +28,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -76,6 +80,9 @@ class GamepadConfig:
 
     index: NonNegative = 0
     """Joystick to use when several are plugged in (SDL device index)."""
+    mapping: Literal["sdl", "indices"] = "sdl"
+    """"sdl": the pad's entry in SDL's game-controller mapping database, where it has one (the index fields
+    below otherwise); "indices": the index fields below, always."""
     name_contains: str = ""
     """If set, use the first joystick whose name contains this text (case-insensitive) instead of ``index``."""
     axis_x: NonNegative = 0
@@ -100,6 +107,11 @@ class GamepadConfig:
                 self.button_toggle: Action.TOGGLE, self.button_reset: Action.RESET, self.button_quit: Action.QUIT}
 
 
+CONTROLLER_ACTIONS = {"A": Action.GRIPPER, "B": Action.STOP, "RIGHTSHOULDER": Action.TOGGLE, "BACK": Action.RESET,
+                      "START": Action.QUIT}
+"""What the named buttons of an SDL game controller do (the same as the F310's indices above)."""
+
+
 class GamepadDevice(InputDevice):
     """Any SDL joystick through pygame. Survives unplugging: it reports ``connected=False`` until a pad is back."""
 
@@ -110,10 +122,18 @@ class GamepadDevice(InputDevice):
         self.config = config or GamepadConfig()
         self._pg: Any = None
         self._joy: Any = None
+        self._controller: Any = None
+        """The pad as an SDL game controller (its mapping), or None: read by raw indices."""
         self._buttons = self.config.button_actions()
+        self._named: dict[int, Action] = {}
 
     def connect(self) -> None:
         self._pg = import_pygame(headless_ok=True)
+        if self.config.mapping == "sdl":
+            from pygame._sdl2 import controller
+
+            controller.init()
+            self._named = {getattr(self._pg, f"CONTROLLER_BUTTON_{k}"): a for k, a in CONTROLLER_ACTIONS.items()}
         self._pg.event.pump()
         self._joy = self._open()
         if self._joy is None:
@@ -133,16 +153,26 @@ class GamepadDevice(InputDevice):
     def joystick_name(self) -> str:
         return self._joy.get_name() if self._joy is not None else ""
 
+    @property
+    def layout(self) -> str:
+        """How the connected pad is read: "SDL mapping" or "button indices"."""
+        return "SDL mapping" if self._controller is not None else "button indices"
+
     def _open(self) -> Any:
         pg = self._pg
         count = pg.joystick.get_count()
         want = self.config.name_contains.lower()
-        for i in range(count):
-            if want and want in pg.joystick.Joystick(i).get_name().lower():
-                return pg.joystick.Joystick(i)
-        if not want and self.config.index < count:
-            return pg.joystick.Joystick(self.config.index)
-        return None
+        index = next((i for i in range(count) if want and want in pg.joystick.Joystick(i).get_name().lower()),
+                     None if want or self.config.index >= count else self.config.index)
+        if index is None:
+            return None
+        self._controller = None
+        if self._named:
+            from pygame._sdl2 import controller
+
+            if controller.is_controller(index):
+                self._controller = controller.Controller(index)
+        return pg.joystick.Joystick(index)
 
     def read(self) -> InputSample:
         pg = self._pg
@@ -151,22 +181,30 @@ class GamepadDevice(InputDevice):
             if self._joy is not None and getattr(ev, "instance_id", None) != self._joy.get_instance_id():
                 continue
             if ev.type == pg.JOYDEVICEREMOVED and self._joy is not None:
-                self._joy = None
-            elif ev.type == pg.JOYBUTTONDOWN and self._joy is not None and ev.button in self._buttons:
-                actions.append(self._buttons[ev.button])
+                self._joy = self._controller = None
+            elif ev.type == pg.JOYBUTTONDOWN and self._joy is not None and self._controller is None:
+                if ev.button in self._buttons:
+                    actions.append(self._buttons[ev.button])
+            elif ev.type == pg.CONTROLLERBUTTONDOWN and self._controller is not None and ev.button in self._named:
+                actions.append(self._named[ev.button])
             elif ev.type == pg.JOYDEVICEADDED and self._joy is None:
                 self._joy = self._open()
         now = time.monotonic()
         if self._joy is None:
             return InputSample(t=now, u=np.zeros(2), raw=np.zeros(2), actions=tuple(actions), connected=False)
-        raw = np.array([self._axis(self.config.axis_x), -self._axis(self.config.axis_y)])
+        if self._controller is not None:  # SDL reports -32768 .. 32767, down + on the vertical axis
+            c = self._controller
+            raw = np.clip(np.array([c.get_axis(pg.CONTROLLER_AXIS_LEFTX), -c.get_axis(pg.CONTROLLER_AXIS_LEFTY)])
+                          / 32767.0, -1.0, 1.0)
+        else:
+            raw = np.array([self._axis(self.config.axis_x), -self._axis(self.config.axis_y)])
         return InputSample(t=now, u=apply_stick(raw, self.config.stick), raw=raw, actions=tuple(actions))
 
     def _axis(self, i: int) -> float:
         return float(self._joy.get_axis(i)) if i < self._joy.get_numaxes() else 0.0
 
     def close(self) -> None:
-        self._joy = None
+        self._joy = self._controller = None
 
 
 @settings

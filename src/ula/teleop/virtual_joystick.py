@@ -23,6 +23,11 @@ from ula.errors import DeviceError
 from ula.teleop.gamepad import GamepadConfig, import_pygame
 
 _SDL_JOYSTICK_TYPE_GAMECONTROLLER = 1
+F310_XINPUT = {"a": "b0", "b": "b1", "x": "b2", "y": "b3", "leftshoulder": "b4", "rightshoulder": "b5", "back": "b6",
+               "start": "b7", "guide": "b8", "leftstick": "b9", "rightstick": "b10", "leftx": "a0", "lefty": "a1",
+               "lefttrigger": "a2", "rightx": "a3", "righty": "a4", "righttrigger": "a5"}
+"""SDL's game-controller mapping of a Logitech F310 in XInput mode on Linux (its raw indices are
+:class:`GamepadConfig`'s defaults)."""
 
 
 def _sdl_library(pygame: Any) -> ctypes.CDLL:
@@ -63,9 +68,13 @@ class VirtualGamepad:
         n_axes: axes of the pad (F310 in XInput mode: 6).
         n_buttons: buttons of the pad (F310 in XInput mode: 11).
         layout: which axes are the stick (for :meth:`set_stick`).
+        mapping: the SDL game-controller mapping to register for the pad (control name -> raw ``bN`` / ``aN``),
+            as a mapping database entry would; every virtual pad shares one SDL GUID, so the latest pad's
+            mapping holds for all.
     """
 
-    def __init__(self, n_axes: int = 6, n_buttons: int = 11, layout: GamepadConfig | None = None) -> None:
+    def __init__(self, n_axes: int = 6, n_buttons: int = 11, layout: GamepadConfig | None = None,
+                 mapping: dict[str, str] | None = None) -> None:
         self._pg = import_pygame(headless_ok=True)
         self._lib = _sdl_library(self._pg)
         self.layout = layout or GamepadConfig()
@@ -77,6 +86,10 @@ class VirtualGamepad:
         if not self._joy:
             raise DeviceError("SDL could not open the virtual joystick it attached")
         self.instance_id = self._lib.SDL_JoystickGetDeviceInstanceID(self.device_index)
+        from pygame._sdl2 import controller
+
+        controller.init()
+        controller.Controller(self.device_index).set_mapping(F310_XINPUT if mapping is None else mapping)
         self._pg.event.pump()
 
     @property
