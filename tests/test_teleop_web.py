@@ -54,7 +54,7 @@ def _listening_hosts(port: int) -> set[str]:
 def web_session():
     backend = SimBackend(envs.make("opening").unwrapped, {"placement": {"x": 0.66, "y": 0.0, "yaw": 0.0}}, seed=0)
     view = WebView(fps=20)
-    view.open(backend.model, backend.data)
+    view.open(backend.model, backend.data, backend.env.scene_xml)  # drawn with the link meshes
     yield backend, view
     view.close()
 

@@ -31,6 +31,7 @@ from ula.envs import registry
 from ula.errors import ConfigError
 from ula.evaluate import EFFORT
 from ula.files import atomic_path, write_json_atomic
+from ula.human import HumanConfig
 from ula.pretrain import PretrainConfig
 
 ENVIRONMENTS = tuple(registry.TASKS)
@@ -145,11 +146,12 @@ PRESETS = {
 ``quick``: a smoke test."""
 
 
-def humans(config: RunConfig) -> dict[str, Any]:
+def humans(config: RunConfig) -> dict[str, HumanConfig]:
     """Both simulated humans of a cell, by name: 'greedy' (the paper's: the best held input) and 'two-stroke' (also
     plans two held inputs in a row); the run preset's own is one of them, the other differs in ``detour`` alone."""
     own = config.eval.human
-    detour = own.detour or TWO_STROKE_DETOUR
+    every = own.replan_every  # a stroke spans whole decisions
+    detour = own.detour or -(-TWO_STROKE_DETOUR // every) * every
     return {"two-stroke": dataclasses.replace(own, detour=detour), "greedy": dataclasses.replace(own, detour=0)}
 
 

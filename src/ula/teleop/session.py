@@ -151,7 +151,7 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
     log = None
     try:
         device.connect()
-        viewer.open(backend.model, backend.data)
+        viewer.open(backend.model, backend.data, backend.env.scene_xml)
         if getattr(viewer, "url", None):
             announce(f"teleop: browser view at {viewer.url} (127.0.0.1 only)")
         if config.log_dir is not None:

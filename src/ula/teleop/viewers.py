@@ -3,7 +3,8 @@
 The control loop calls :meth:`Viewer.publish` at its inner rate; a viewer passes at most ``fps`` frames a
 second on and drops the rest, and the drawing itself happens on another thread (the MuJoCo viewer's render
 thread, or the browser), so a slow display never slows the loop. Each frame carries an :class:`Overlay`:
-mode, latent / stick values, gripper state, elapsed time and any stop.
+mode, latent / stick values, gripper state, elapsed time and any stop. Given the scene file, a viewer draws a
+mirror of the loop's model with the Panda's link meshes (:mod:`ula.envs.display`) instead of its capsules.
 """
 
 from __future__ import annotations
@@ -11,9 +12,11 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 
+from ula.envs.display import Mirror
 from ula.errors import ViewerError
 
 
@@ -65,12 +68,16 @@ class Viewer:
     def __init__(self, fps: float = 30.0) -> None:
         self.fps = fps
         self._next = 0.0
+        self._mirror: Mirror | None = None
         self.frames = 0
         self.dropped = 0
 
-    def open(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Start showing ``model`` and ``data`` (the loop's own; the viewer only reads them)."""
-        self.model, self.data = model, data
+    def open(self, model: mujoco.MjModel, data: mujoco.MjData, scene_xml: str | Path | None = None) -> None:
+        """Start showing ``model`` and ``data`` (the loop's own; the viewer only reads them), drawn with the Panda's
+        link meshes where the scene file they were compiled from is given; :attr:`model` and :attr:`data` are
+        then the display's."""
+        self._mirror = Mirror(model, data, scene_xml) if scene_xml is not None else None
+        self.model, self.data = (self._mirror.model, self._mirror.data) if self._mirror else (model, data)
 
     def publish(self, overlay: Overlay) -> None:
         """Offer a frame; shown if one is due, dropped otherwise. Never blocks."""
@@ -79,6 +86,8 @@ class Viewer:
             self.dropped += 1
             return
         self._next = max(self._next + 1.0 / self.fps, now)
+        if self._mirror is not None:
+            self._mirror.sync()
         self._show(overlay)
         self.frames += 1
 
@@ -98,15 +107,16 @@ class NativeViewer(Viewer):
 
     name = "native"
 
-    def open(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        super().open(model, data)
+    def open(self, model: mujoco.MjModel, data: mujoco.MjData, scene_xml: str | Path | None = None) -> None:
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or os.name == "nt"
                 or os.uname().sysname == "Darwin"):
             raise ViewerError("the native viewer needs a desktop display; use --viewer web on a headless machine")
         import mujoco.viewer
 
+        super().open(model, data, scene_xml)
         try:
-            self._handle = mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)
+            self._handle = mujoco.viewer.launch_passive(self.model, self.data, show_left_ui=False,
+                                                        show_right_ui=False)
         except Exception as exc:  # GLFW raises several types when no GL context can be made
             raise ViewerError(f"the MuJoCo viewer could not open ({exc}); try --viewer web") from exc
         cam = self._handle.cam

@@ -14,6 +14,7 @@ import dataclasses
 import socket
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -180,8 +181,8 @@ class WebView(Viewer):
         self._handle: Any = None
         self._plugin: _OverlayPlugin | None = None
 
-    def open(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        super().open(model, data)
+    def open(self, model: mujoco.MjModel, data: mujoco.MjData, scene_xml: str | Path | None = None) -> None:
+        super().open(model, data, scene_xml)
         ready = threading.Event()
         self._plugin = _OverlayPlugin(ready)
         config = _viewer_protocol.ViewerConfig(title=self.title, gfx="web", http_port=self.port)
@@ -196,7 +197,7 @@ class WebView(Viewer):
         if not _wait_listening(self._plugin.address, timeout_s=20.0):
             self.close()
             raise ViewerError(f"the web viewer bound {self._plugin.address} but never accepted connections")
-        self._handle.sync(model, data)
+        self._handle.sync(self.model, self.data)
 
     @property
     def address(self) -> tuple[str, int]:
