@@ -127,19 +127,15 @@ class _Entry(BaseModel):
     axis: Literal["x", "y", "z", "yaw"] | None = None
 
 
-class _Placement(BaseModel):
-    model_config = _STRICT
-    body: Text
-    x: Range | None = None
-    y: Range | None = None
-    yaw: Range | None = None
-
-
 class _FreeRanges(BaseModel):
     model_config = _STRICT
     x: Range | None = None
     y: Range | None = None
     yaw: Range | None = None
+
+
+class _Placement(_FreeRanges):
+    body: Text
 
 
 _RANGE, _FREE = TypeAdapter(Range), TypeAdapter(_FreeRanges)
