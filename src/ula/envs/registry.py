@@ -110,8 +110,9 @@ def in_comparison(part: str) -> tuple[str, ...]:
 
 def unknown(name: str) -> EnvironmentSpecError:
     """The error for a name that is neither a built-in task nor a scene path."""
-    return EnvironmentSpecError(f"unknown environment '{name}'; known environments: {', '.join(sorted(TASKS))}; or give the "
-                                "path of a scene directory or spec file (docs/environments.md)")
+    known = ", ".join(sorted(TASKS))
+    return EnvironmentSpecError(f"unknown environment '{name}'; known environments: {known}; or give the path of a "
+                                "scene directory or spec file (docs/environments.md)")
 
 
 def task(name: str | os.PathLike) -> TaskInfo:

@@ -264,8 +264,9 @@ def _demos(task: Task, config: ReproduceConfig, out: Path) -> None:
     from ula import demos  # scripted demonstrators
 
     m = METHODS[task.name]
-    dataset = demos.collect_demos(task.env, m.demo_kind, config.n_pairs(task.name), seed=seeds.reproduce_demos(task.seed),
-                                  sigma=m.sigma, noise_in_execution=config.demo_noise == "execution")
+    dataset = demos.collect_demos(task.env, m.demo_kind, config.n_pairs(task.name),
+                                  seed=seeds.reproduce_demos(task.seed), sigma=m.sigma,
+                                  noise_in_execution=config.demo_noise == "execution")
     # The demo file may be completed in more than one write: finish it aside, then rename it into place.
     with atomic_path(output(task, out)) as part:
         dataset.save(part)
