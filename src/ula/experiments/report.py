@@ -119,10 +119,10 @@ def humans_table(config: ReproduceConfig, results: dict) -> str:
                     return float(np.mean([x for c in cells for x in c[name][key]]))
                 return float(np.mean([c[name][key] for c in cells]))  # the same episodes per seed
 
+            changes = f"{mean('greedy', 'mean_input_changes'):.1f} / {mean('two-stroke', 'mean_input_changes'):.1f}"
             lines.append(f"| {env} | {METHODS[method].label} | {_fmt(mean('greedy', 'final_error'))} | "
-                         f"{_fmt(mean('two-stroke', 'final_error'))} | {mean('greedy', 'mean_input_changes'):.1f} / "
-                         f"{mean('two-stroke', 'mean_input_changes'):.1f} | {mean('two-stroke', 'mean_searches'):.1f} | "
-                         f"{TASKS[env].unit} |")
+                         f"{_fmt(mean('two-stroke', 'final_error'))} | {changes} | "
+                         f"{mean('two-stroke', 'mean_searches'):.1f} | {TASKS[env].unit} |")
     return "\n".join(lines)
 
 

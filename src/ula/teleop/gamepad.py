@@ -18,8 +18,8 @@ START          button 7                    quit the session
 =============  ==========================  ===========================================
 
 For a joystick SDL has no mapping for, every index is a field of :class:`GamepadConfig` (``mapping = "indices"``
-uses them even where SDL has a mapping). Keyboard fallback (:class:`KeyboardDevice`, a small desktop window; without a desktop,
-:class:`ula.teleop.web.BrowserKeyboardDevice` reads the browser view's page): the keys of
+uses them even where SDL has a mapping). Keyboard fallback (:class:`KeyboardDevice`, a small desktop window;
+without a desktop, :class:`ula.teleop.web.BrowserKeyboardDevice` reads the browser view's page): the keys of
 :data:`ula.teleop.devices.KEY_AXES` and :data:`ula.teleop.devices.KEY_ACTIONS`.
 """
 
