@@ -5,8 +5,8 @@ same scene with the visual meshes of the Panda's links and hand (from gymnasium-
 nothing is downloaded) added as geoms that collide with nothing and weigh nothing, and the primitives they
 replace made invisible. Joints, bodies and their frames are the physics model's, so a viewer copies the
 physics state's joint positions, and the placement of the static bodies, into its own (:class:`Mirror`) and the
-scene is drawn as it is; the physics, and so every learned result, stays as it was. Compiling the meshes takes
-tens of milliseconds, which is why environments do not.
+scene is drawn as it is; the physics, and so every learned result, stays as it was. Compiling the meshes costs
+many times the physics scene's compile, which is why environments do not (docs/teleop.md).
 """
 
 from __future__ import annotations
