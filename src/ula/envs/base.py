@@ -96,7 +96,7 @@ class PandaTaskEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.control_dt = 1.0 / control_hz
         self.n_substeps = max(1, round(self.control_dt / self.model.opt.timestep))
-        self.qd_limit = np.minimum(np.full(robot.N_JOINTS, max_joint_speed), robot.QD_MAX)
+        self.qd_limit = robot.velocity_limit(max_joint_speed)
         self.home_noise = home_noise
         self.gripper_open = gripper == "open"
         self.render_mode = render_mode

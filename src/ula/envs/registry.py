@@ -60,7 +60,7 @@ class TaskInfo:
     @property
     def qd_limit(self) -> np.ndarray:
         """The action space's bound per joint, rad/s."""
-        return np.minimum(np.full(robot.N_JOINTS, MAX_JOINT_SPEED), robot.QD_MAX)
+        return robot.velocity_limit(MAX_JOINT_SPEED)
 
 
 def _edges(edges: np.ndarray) -> tuple[float, ...]:

@@ -70,6 +70,11 @@ def dh_forward_kinematics(q: np.ndarray, tool_offset: float = FLANGE_D) -> np.nd
     return t @ tool
 
 
+def velocity_limit(max_joint_speed: float) -> np.ndarray:
+    """Per-joint velocity bound of an action space capped at ``max_joint_speed`` rad/s (never above the Panda's)."""
+    return np.minimum(np.full(N_JOINTS, max_joint_speed), QD_MAX)
+
+
 def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray = QD_MAX) -> np.ndarray:
     """Make a joint-velocity command safe to send to the arm.
 
