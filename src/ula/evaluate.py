@@ -13,6 +13,7 @@ from pydantic import Field
 from tqdm import tqdm
 
 from ula import envs, seeds
+from ula.envs import registry
 from ula.human import HumanConfig, SimulatedHuman, run_episode
 from ula.latent import DecoderFile
 from ula.processes import worker_init
@@ -63,12 +64,9 @@ def placements(env_name: str, n: int, seed: int) -> list[dict[str, float]]:
 
 def _cases(env_name: str, config: EvalConfig) -> list[tuple[dict[str, float], dict[str, Any], np.ndarray]]:
     """Every (placement, start, goal) of the evaluation, in episode order."""
-    env = envs.make(env_name)
-    base = env.unwrapped
-    cases = [(p, s, g) for p in placements(env_name, config.n_placements, config.placement_seed)
-             for s in base.start_options() for g in base.goals()]
-    env.close()
-    return cases
+    task = registry.task(env_name)  # goals and starts are the task's facts: no second env to read them
+    return [(p, dict(s), np.array(g)) for p in placements(env_name, config.n_placements, config.placement_seed)
+            for s in task.starts for g in task.goals]
 
 
 class _Driver:
