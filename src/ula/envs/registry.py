@@ -126,9 +126,14 @@ def task(name: str | os.PathLike) -> TaskInfo:
         name = gym.registry[name].kwargs["spec_path"]
     elif not scene_spec.looks_like_scene(name):
         raise unknown(name)
-    file = scene_spec.spec_file(name)
-    s = scene_spec.read_fields(file)  # the spec's fields alone: the scene's model is checked where it is made
+    # The spec's fields alone: the scene's model is checked where it is made.
+    return scene_task(scene_spec.read_fields(scene_spec.spec_file(name)))
+
+
+def scene_task(fields: dict[str, Any]) -> TaskInfo:
+    """The entry of a user scene from its validated spec fields (:func:`ula.envs.scene_spec.read_fields`)."""
+    s = fields
     return TaskInfo(s["name"], scene_spec.ID_PREFIX + s["name"] + "-v0", "ula.envs.scene_env:SceneEnv",
                     latent_dim=s["latent_dim"], unit=s["unit"], error=", ".join(s["error"]), goals=s["goals"],
                     starts=s["starts"], coverage_edges=s["coverage_edges"], reach_weight=s["reach_weight"],
-                    kwargs={"spec_path": str(file)})
+                    kwargs={"spec_path": str(s["path"])})

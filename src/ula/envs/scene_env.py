@@ -178,7 +178,7 @@ class SceneEnv(PandaTaskEnv):
         self.entropy_names = s.entropy
         self.error_names = s.error
         self.contact_sites = s.contact_sites
-        self.task = registry.task(spec_path)
+        self.task = registry.scene_task(vars(s))  # the spec just read, not read again
         self.placement_range = dict(s.placement)
         self.placement_body = s.placement_body
         kwargs.setdefault("gripper", s.gripper)
