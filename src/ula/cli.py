@@ -8,6 +8,7 @@
     ula demos ENV --kind teleop|kinesthetic --out DIR ...   scripted demonstrations -> DIR/datasets/<kind>[_sigma].h5
     ula teleop ENV [--decoder FILE] [--mode end-effector] ... drive the arm, gamepad or keys (docs/teleop.md)
     ula study metrics LOG...                                 user-study metrics of teleop session logs
+    ula study analyze DIR [--likert CSV] [--out DIR]         a study's within-subject tests and report
     ula reproduce --preset quick|budget|full --out DIR [--ray [ADDRESS]] ...  the paper's comparison, report.md
     ula export DECODER.pt|RUN_DIR [--out DIR]                decoders as ONNX graphs for the robot side
 
@@ -88,9 +89,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("source", type=Path, help="a decoder file (.pt), or a run directory (every DIR/decoders/*.pt)")
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default: the decoder's directory, or RUN_DIR/export)")
+    from ula.study import cli as study_cli
     from ula.teleop import cli as teleop_cli
 
     teleop_cli.add_parsers(sub)
+    study_cli.add_parsers(sub)
     return parser
 
 
@@ -102,10 +105,14 @@ def _dispatch(args: argparse.Namespace) -> int:
     from ula.files import write_json_atomic
     from ula.processes import available_cores
 
-    if args.command in ("teleop", "study"):
+    if args.command == "teleop":
         from ula.teleop import cli as teleop_cli
 
         return teleop_cli.dispatch(args)
+    if args.command == "study":
+        from ula.study import cli as study_cli
+
+        return study_cli.dispatch(args)
     if args.command == "reproduce":
         from ula.experiments import preset, reproduce
 

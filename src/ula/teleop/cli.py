@@ -1,15 +1,13 @@
-"""The ``ula teleop`` and ``ula study`` subcommands (argument parsing only; the work is in the library).
+"""The ``ula teleop`` subcommand (argument parsing only; the work is in the library).
 
     ula teleop ENV [--decoder FILE [--decoder FILE2]] [--device gamepad|keyboard] [--viewer auto|native|web|none]
     ula teleop ENV --mode end-effector ...
-    ula study metrics LOG [LOG ...] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -18,7 +16,7 @@ from ula.arguments import finite_float, int_in, seed
 
 
 def add_parsers(sub: Any) -> None:
-    """Add the ``teleop`` and ``study`` subcommands to the ``ula`` parser's subparsers."""
+    """Add the ``teleop`` subcommand to the ``ula`` parser's subparsers."""
     p = sub.add_parser("teleop", help="drive the simulated arm with a gamepad through a decoder or the "
                                       "end-effector baseline (docs/teleop.md)")
     p.add_argument("env", help="environment name (e.g. opening)")
@@ -44,21 +42,9 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--log-dir", type=Path, default=Path("runs/teleop"), help="folder of session logs")
     p.add_argument("--no-log", action="store_true", help="do not write a session log")
 
-    s = sub.add_parser("study", help="user-study tools: metrics of teleop session logs")
-    ssub = s.add_subparsers(dest="study_command", required=True)
-    m = ssub.add_parser("metrics", help="Total Time, Control Time, Consistency and mode switches of logs")
-    m.add_argument("logs", type=Path, nargs="+", help="session log files (.jsonl)")
-    m.add_argument("--json", action="store_true", help="print JSON instead of a table")
-
 
 def dispatch(args: argparse.Namespace) -> int:
-    """Run ``ula teleop`` or ``ula study``; errors are :class:`ula.errors.UlaError` (the CLI prints them)."""
-    if args.command == "study":
-        from ula.teleop.metrics import format_table, metrics_of_logs
-
-        rows = metrics_of_logs(args.logs)
-        print(json.dumps([r.to_dict() for r in rows], indent=2) if args.json else format_table(rows))
-        return 0
+    """Run ``ula teleop``; errors are :class:`ula.errors.UlaError` (the CLI prints them)."""
     from ula.errors import ConfigError
     from ula.teleop.devices import StickConfig
     from ula.teleop.gamepad import GamepadConfig

@@ -1,0 +1,1 @@
+"""The user study: its design, simulated participants, and the analysis of any study, real or simulated."""

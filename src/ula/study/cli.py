@@ -1,0 +1,51 @@
+"""The ``ula study`` subcommands (argument parsing only; the work is in the library).
+
+    ula study metrics LOG [LOG ...] [--json]
+    ula study analyze DIR [--likert CSV] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from ula.arguments import writable_dir
+
+
+def add_parsers(sub: Any) -> None:
+    """Add the ``study`` subcommand to the ``ula`` parser's subparsers."""
+    s = sub.add_parser("study", help="user-study tools: metrics of teleop session logs, a study's analysis")
+    ssub = s.add_subparsers(dest="study_command", required=True)
+    m = ssub.add_parser("metrics", help="Total Time, Control Time, Consistency and mode switches of logs")
+    m.add_argument("logs", type=Path, nargs="+", help="session log files (.jsonl)")
+    m.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    a = ssub.add_parser("analyze", help="per-trial measures, within-subject tests, questionnaire, report.md")
+    a.add_argument("folder", type=Path, help="folder of the study's session logs (searched recursively)")
+    a.add_argument("--likert", type=Path, default=None,
+                   help="questionnaire answers, CSV: participant,condition,scale,item,reversed,response")
+    a.add_argument("--out", type=Path, default=None, help="report folder (default: FOLDER/analysis)")
+
+
+def dispatch(args: argparse.Namespace) -> int:
+    """Run ``ula study``; errors are :class:`ula.errors.UlaError` (the CLI prints them)."""
+    if args.study_command == "metrics":
+        from ula.teleop.metrics import format_table, metrics_of_logs
+
+        rows = metrics_of_logs(args.logs)
+        print(json.dumps([r.to_dict() for r in rows], indent=2) if args.json else format_table(rows))
+        return 0
+    from ula.study import analyze, report
+
+    trials = analyze.trial_results(analyze.study_logs(args.folder))
+    likert = analyze.read_likert(args.likert) if args.likert is not None else None
+    result = analyze.analyze(trials, likert)
+    out = writable_dir(args.out or args.folder / "analysis")
+    path = report.write_report(result, out)
+    for measure in ("total_time", "consistency"):
+        c = result.comparison(measure)
+        print(f"{analyze.MEASURES[measure][0]}: ours {c.means['ours']:.2f}, end-effector {c.means['end-effector']:.2f}"
+              f"; F({c.df[0]},{c.df[1]}) = {c.f:.2f}, p = {c.p:.3g} (n = {c.n})")
+    print(f"report: {path}")
+    return 0
