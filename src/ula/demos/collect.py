@@ -20,8 +20,8 @@ import numpy as np
 from ula import envs, seeds
 from ula.data import Dataset
 from ula.demos.participants import kinesthetic_participants, teleop_participants
-from ula.demos.tasks import SCRIPTS
-from ula.envs.arm import ArmKinematics, rotation_error
+from ula.demos.tasks import SCRIPTS, PhaseFollower
+from ula.envs.arm import ArmKinematics
 from ula.errors import ConfigError
 
 KINDS = ("teleop", "kinesthetic")
@@ -46,14 +46,6 @@ class DemoDataset(Dataset):
         return path
 
 
-def _reached(kin: ArmKinematics, target, tol: float, free_yaw: bool = False) -> bool:
-    pos, rot = kin.pose()
-    err = rotation_error(target[1], rot)
-    if free_yaw:  # the turn about the hand's own axis does not count
-        err = err - rot[:, 2] * (rot[:, 2] @ err)
-    return bool(np.linalg.norm(target[0] - pos) < tol and np.linalg.norm(err) < 0.05)
-
-
 def run_episode(env: envs.PandaTaskEnv, participant: Any, script_rng: np.random.Generator, seed: int,
                 max_steps: int = EPISODE_STEPS) -> tuple[dict[str, list], list[Any]]:
     """One demonstration; returns the recorded lists (obs, act, next, dist) and the script's goals."""
@@ -61,29 +53,15 @@ def run_episode(env: envs.PandaTaskEnv, participant: Any, script_rng: np.random.
     script = SCRIPTS[_task_name(env)](env, kin)
     obs, _ = env.reset(seed=seed, options=script.start_options(script_rng))
     rec: dict[str, list] = {"obs": [], "act": [], "next": [], "dist": []}
-
-    def step(command: np.ndarray) -> None:
-        nonlocal obs
+    follower = PhaseFollower(script.phases(script_rng), kin, getattr(participant, "free_yaw", False))
+    while len(rec["act"]) < max_steps and (now := follower.next()) is not None:
+        phase, target = now
+        command = np.zeros(7) if target is None else participant.command(kin, target, phase, follower.memory)
         sent = env.apply_command(command)
         nxt, _, _, _, info = env.step(sent)
         rec["obs"].append(obs), rec["act"].append(sent), rec["next"].append(nxt)
         rec["dist"].append(info["ee_to_object"])
         obs = nxt
-
-    for phase in script.phases(script_rng):
-        for _ in range(phase.hold):
-            if len(rec["act"]) >= max_steps:
-                break
-            step(np.zeros(7))
-        memory: dict[str, Any] = {}
-        for _ in range(phase.max_steps):
-            if len(rec["act"]) >= max_steps:
-                return rec, script.goals
-            target = phase.target()
-            if phase.done() if phase.done is not None else _reached(kin, target, phase.tol,
-                                                                               getattr(participant, "free_yaw", False)):
-                break
-            step(participant.command(kin, target, phase, memory))
     return rec, script.goals
 
 

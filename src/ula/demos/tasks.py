@@ -9,14 +9,15 @@ ones left. Goals are drawn from the script's generator, and recorded in :attr:`S
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ula.envs import TASKS, PandaTaskEnv, pushing
-from ula.envs.arm import ArmKinematics, Pose, rot_axis, rot_z
+from ula.envs.arm import ArmKinematics, Pose, rot_axis, rot_z, rotation_error
+from ula.errors import ConfigError
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -46,11 +47,16 @@ class Phase:
 
 @dataclass
 class Script:
-    """Base of the task scripts. Subclasses implement :meth:`start_options` and :meth:`phases`."""
+    """Base of the task scripts. Subclasses implement :meth:`start_options` and :meth:`phases`.
+
+    ``given_goals`` (object states over the env's error entries, in order), where a script supports it, replaces
+    the goals it would draw: a user study's trial names its goals, a demonstration draws them.
+    """
 
     env: PandaTaskEnv
     kin: ArmKinematics
     goals: list[Any] = field(default_factory=list)
+    given_goals: list[np.ndarray] | None = None
 
     def start_options(self, rng: np.random.Generator) -> dict[str, Any]:
         """Reset options of the episode (default: the env's own start distribution)."""
@@ -59,9 +65,66 @@ class Script:
     def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
         raise NotImplementedError
 
+    def _given(self) -> list[np.ndarray] | None:
+        if self.given_goals is not None and not type(self).takes_goals:
+            raise ConfigError(f"the {self.env.task.name} script draws its own goals; scripts that take given goals: "
+                              f"{', '.join(n for n, c in SCRIPTS.items() if c.takes_goals)}")
+        return self.given_goals
+
+    takes_goals: ClassVar[bool] = False
+
     def fixed(self, name: str, pos: np.ndarray, rot: np.ndarray, **kw: Any) -> Phase:
         pose = (np.array(pos, dtype=np.float64), rot)
         return Phase(name, lambda: pose, **kw)
+
+
+def reached(kin: ArmKinematics, target: Pose, tol: float, free_yaw: bool = False) -> bool:
+    """Whether the hand is at ``target``: within ``tol`` m and 0.05 rad (``free_yaw``: the turn about the hand's
+    own axis does not count)."""
+    pos, rot = kin.pose()
+    err = rotation_error(target[1], rot)
+    if free_yaw:
+        err = err - rot[:, 2] * (rot[:, 2] @ err)
+    return bool(np.linalg.norm(target[0] - pos) < tol and np.linalg.norm(err) < 0.05)
+
+
+class PhaseFollower:
+    """Walks a script's phases one control step at a time: what a demonstrator (or a simulated study
+    participant) should do now.
+
+    Each call of :meth:`next` is one control step: during a phase's ``hold`` steps it returns the phase and no
+    target (the stick is let go); then the phase's target, until the phase is done (its ``done`` test, or the
+    target reached) or its ``max_steps`` are spent, and the next phase starts in the same call. None once every
+    phase is over. ``memory`` is a fresh dict per phase, for the follower's user.
+    """
+
+    def __init__(self, phases: Iterator[Phase], kin: ArmKinematics, free_yaw: bool = False) -> None:
+        self._phases, self._kin, self._free_yaw = phases, kin, free_yaw
+        self.phase: Phase | None = None
+        self.memory: dict[str, Any] = {}
+        self._held = self._moved = 0
+        self._advance()
+
+    def _advance(self) -> None:
+        self.phase = next(self._phases, None)
+        self.memory, self._held, self._moved = {}, 0, 0
+
+    def next(self) -> tuple[Phase, Pose | None] | None:
+        """(phase, target) for this control step, (phase, None) while holding still, None when the script ended."""
+        while self.phase is not None:
+            phase = self.phase
+            if self._held < phase.hold:
+                self._held += 1
+                return phase, None
+            if self._moved < phase.max_steps:
+                target = phase.target()
+                done = phase.done() if phase.done is not None else reached(self._kin, target, phase.tol,
+                                                                           self._free_yaw)
+                if not done:
+                    self._moved += 1
+                    return phase, target
+            self._advance()
+        return None
 
 
 class OpeningScript(Script):
@@ -83,11 +146,15 @@ class OpeningScript(Script):
     def opening(self) -> float:
         return float(self.env.object_state()[0])
 
+    takes_goals = True
+
     def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
         rot = rot_z(self.env.placement["yaw"]) @ self.kin.home_rot
         axis = -self._drawer()[1][:, 0]  # opening direction, toward the robot
         o = self.opening()
-        if o < 0.04:
+        if (given := self._given()) is not None:
+            goals = [float(g[0]) for g in given]
+        elif o < 0.04:
             goals = [rng.uniform(0.10, 0.24)]
             if rng.uniform() < 0.5:
                 goals.append(rng.uniform(0.0, goals[0] - 0.08))
@@ -201,20 +268,33 @@ class PushingScript(Script):
     def ball(self) -> np.ndarray:
         return self.env.object_state()[:2].copy()
 
+    takes_goals = True
+
     def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
+        given = self._given()
+        if given is None:
+            b = self.ball()
+            if rng.uniform() < 0.5:
+                goal = np.array(TASKS["pushing"].goals[rng.integers(3)], dtype=np.float64)
+            else:
+                ang, dist = rng.uniform(-np.pi, np.pi), rng.uniform(0.08, 0.2)
+                goal = np.clip(b + dist * np.array([np.cos(ang), np.sin(ang)]), [0.32, -0.28], [0.72, 0.28])
+            given = [goal]
+        self.goals = [np.asarray(g, dtype=np.float64) for g in given]
+        close_enough = False
+        for goal in self.goals:
+            close_enough = yield from self._push(goal)
+        if not close_enough:
+            yield self.fixed("up", self.kin.pose()[0] + 0.08 * UP, self.kin.home_rot)
+
+    def _push(self, goal: np.ndarray) -> Generator[Phase, None, bool]:
+        """Up to two pushes toward ``goal``; returns True when the second was not needed."""
         rot = self.kin.home_rot
-        b = self.ball()
-        if rng.uniform() < 0.5:
-            goal = np.array(TASKS["pushing"].goals[rng.integers(3)], dtype=np.float64)
-        else:
-            ang, dist = rng.uniform(-np.pi, np.pi), rng.uniform(0.08, 0.2)
-            goal = np.clip(b + dist * np.array([np.cos(ang), np.sin(ang)]), [0.32, -0.28], [0.72, 0.28])
-        self.goals = [goal]
         r, z = pushing.BALL_RADIUS, 0.03
         for attempt in range(2):
             b = self.ball()
             if attempt and np.linalg.norm(goal - b) < 0.04:
-                return
+                return True
             direction = (goal - b) / max(np.linalg.norm(goal - b), 1e-6)
             start = np.array([*(b - direction * (r + 0.04)), z])
             yield self.fixed("up", np.array([*self.kin.pose()[0][:2], 0.14]), rot)
@@ -227,7 +307,7 @@ class PushingScript(Script):
 
             yield Phase("push", lambda direction=direction: (np.array([*(goal - direction * (r + 0.01)), z]), rot),
                         contact=True, done=done, max_steps=40)
-        yield self.fixed("up", self.kin.pose()[0] + 0.08 * UP, rot)
+        return False
 
 
 class ReachingScript(Script):

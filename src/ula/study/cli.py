@@ -2,6 +2,7 @@
 
     ula study metrics LOG [LOG ...] [--json]
     ula study analyze DIR [--likert CSV] [--out DIR]
+    ula study run ENV --out DIR [--participants N] [--trials N] [--trial-s S] [--decoder FILE ...] [--seed N]
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ula.arguments import writable_dir
+from ula.arguments import count, finite_float, seed, writable_dir
 
 
 def add_parsers(sub: Any) -> None:
@@ -26,6 +27,16 @@ def add_parsers(sub: Any) -> None:
     a.add_argument("--likert", type=Path, default=None,
                    help="questionnaire answers, CSV: participant,condition,scale,item,reversed,response")
     a.add_argument("--out", type=Path, default=None, help="report folder (default: FOLDER/analysis)")
+    r = ssub.add_parser("run", help="the simulated study: a seeded population under both conditions, then the report")
+    r.add_argument("env", help="task with a study trial (opening, pushing)")
+    r.add_argument("--out", type=Path, default=Path("runs/study"), help="study folder (resumes)")
+    r.add_argument("--participants", type=count, default=10, help="number of simulated participants")
+    r.add_argument("--trials", type=count, default=2, help="trials per condition")
+    r.add_argument("--trial-s", type=finite_float(0.0, above=True), default=300.0,
+                   help="a trial not finished after this long ends as not completed, s")
+    r.add_argument("--decoder", type=Path, action="append", default=[],
+                   help="decoder of Ours (give two to toggle); default: the one that ships for the task")
+    r.add_argument("--seed", type=seed, default=0, help="seed of the population, their stick noise and placements")
 
 
 def dispatch(args: argparse.Namespace) -> int:
@@ -38,11 +49,22 @@ def dispatch(args: argparse.Namespace) -> int:
         return 0
     from ula.study import analyze, report
 
-    trials = analyze.trial_results(analyze.study_logs(args.folder))
-    likert = analyze.read_likert(args.likert) if args.likert is not None else None
-    result = analyze.analyze(trials, likert)
-    out = writable_dir(args.out or args.folder / "analysis")
-    path = report.write_report(result, out)
+    if args.study_command == "run":
+        from ula.study.design import StudyDesign
+        from ula.study.simulate import SimulatedStudy, run_study
+
+        study = SimulatedStudy(env=args.env, decoders=tuple(args.decoder), seed=args.seed,
+                               design=StudyDesign(participants=args.participants, trials=args.trials,
+                                                  trial_s=args.trial_s, placement_seed=args.seed))
+        out = writable_dir(args.out)
+        trials = analyze.trial_results(run_study(study, out))
+        result = analyze.analyze(trials)
+        path = report.write_report(result, out / "analysis", title=f"Simulated user study: {study.env}")
+    else:
+        trials = analyze.trial_results(analyze.study_logs(args.folder))
+        likert = analyze.read_likert(args.likert) if args.likert is not None else None
+        result = analyze.analyze(trials, likert)
+        path = report.write_report(result, writable_dir(args.out or args.folder / "analysis"))
     for measure in ("total_time", "consistency"):
         c = result.comparison(measure)
         print(f"{analyze.MEASURES[measure][0]}: ours {c.means['ours']:.2f}, end-effector {c.means['end-effector']:.2f}"

@@ -52,6 +52,25 @@ class StudyDesign:
     uses ``placement_seed + 1000``."""
 
 
+@settings
+class StudyTag:
+    """What a session log is within a study (its header's ``study`` entry, read by ``ula study analyze``)."""
+
+    participant: str
+    """Participant id, e.g. "P01"."""
+    condition: str
+    """One of :data:`CONDITIONS`."""
+    trial: Positive = 1
+    """1-based trial number within the condition."""
+    practice: bool = False
+    """A practice run (left out of the analysis)."""
+
+    def __post_init__(self) -> None:
+        if self.condition not in CONDITIONS:
+            raise ConfigError(f"unknown condition '{self.condition}'; conditions: {', '.join(CONDITIONS)}")
+        participant_index(self.participant)
+
+
 @dataclass(frozen=True)
 class Trial:
     """One trial of one participant.
@@ -69,6 +88,9 @@ class Trial:
     trial: int
     order: int
     placement_seed: int
+
+    def tag(self) -> StudyTag:
+        return StudyTag(self.participant, self.condition, self.trial)
 
 
 def participant_id(index: int) -> str:

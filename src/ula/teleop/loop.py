@@ -23,7 +23,7 @@ import numpy as np
 from ula.envs import robot
 from ula.errors import ConfigError
 from ula.settings import Positive, PositiveFloat, settings
-from ula.teleop.backend import RobotBackend
+from ula.teleop.backend import RobotBackend, RobotState
 from ula.teleop.devices import Action, InputDevice
 from ula.teleop.mappings import Mapping
 from ula.teleop.safety import SafetyConfig, SafetyLayer, Watchdog
@@ -95,7 +95,7 @@ TickHook = Callable[[int, int], None]
 
 def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, viewer: Viewer | None = None,
                 config: TeleopConfig | None = None, log: SessionLog | None = None,
-                on_tick: TickHook | None = None) -> SessionResult:
+                on_tick: TickHook | None = None, done: Callable[[RobotState], bool] | None = None) -> SessionResult:
     """Run one teleoperation session until quit, the duration or step limit, or Ctrl-C.
 
     Args:
@@ -107,6 +107,8 @@ def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, vi
         log: session log to append to (closed with its end record here).
         on_tick: called as ``on_tick(k, j)`` before every device read (decision k, inner step j); scripts and
             tests use it to act on the device at exact points of the schedule.
+        done: called with the state at every decision; True ends the session as ``completed`` (a study trial's
+            task is done).
 
     Returns:
         The session's result and timing figures.
@@ -170,6 +172,9 @@ def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, vi
                 reason = "quit"
                 break
             state = backend.state()
+            if done is not None and done(state):
+                reason = "completed"
+                break
             c0 = time.perf_counter()
             allowed = watchdog.allows(sample, time.monotonic()) and not stopped
             u_used = mapping.input_of(sample.u)

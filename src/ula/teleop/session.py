@@ -17,6 +17,7 @@ from ula.decoders import bundled
 from ula.errors import ConfigError, ViewerError
 from ula.latent import load_decoder
 from ula.settings import PositiveFloat, Seed, settings
+from ula.study.design import StudyTag
 from ula.teleop.backend import SimBackend
 from ula.teleop.devices import InputDevice, StickConfig
 from ula.teleop.ee_control import EEConfig, EndEffectorMapping
@@ -66,6 +67,8 @@ class SessionConfig:
     """Which gamepad and its button layout (its ``stick`` field is replaced by ``stick`` above)."""
     ee: EEConfig = field(default_factory=EEConfig)
     """End-effector baseline speeds and damping."""
+    study: StudyTag | None = None
+    """Participant, condition and trial when the session is part of a user study (written to the log's header)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -156,7 +159,7 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
             announce(f"teleop: browser view at {viewer.url} (127.0.0.1 only)")
         if config.log_dir is not None:
             path = session_path(config.log_dir, config.env.lower().replace("/", "-"), mapping.kind)
-            log = SessionLog(path, _header(config, env_id, mapping, device))
+            log = SessionLog(path, log_header(config, env_id, mapping, device))
             announce(f"teleop: logging to {path}")
         announce(f"teleop: {env_id}, {mapping.kind} ({', '.join(mapping.modes)}), {device.name}; {device.controls}")
         return run_session(backend, device, mapping, viewer, config.loop, log)
@@ -169,10 +172,12 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
         env.close()
 
 
-def _header(config: SessionConfig, env_id: str, mapping: Mapping, device: InputDevice) -> dict[str, Any]:
+def log_header(config: SessionConfig, env_id: str, mapping: Mapping, device: InputDevice) -> dict[str, Any]:
+    """The session log's header fields for a session of ``config`` (``ula.teleop.session_log``)."""
     return {"env_id": env_id, "mapping": mapping.kind, "modes": list(mapping.modes),
             "decoders": [str(p) for p in config.decoders], "device": device.name,
             "joystick": getattr(device, "joystick_name", ""), "control_hz": config.loop.control_hz,
             "inner_hz": config.loop.inner_hz, "deadband": config.stick.deadband, "seed": config.seed,
             "reset_options": {k: v for k, v in config.reset_options.items()},
-            "safety": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config.loop.safety).items()}}
+            "safety": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config.loop.safety).items()},
+            "study": asdict(config.study) if config.study is not None else None}

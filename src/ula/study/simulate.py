@@ -1,0 +1,184 @@
+"""The simulated user study (``ula study run``): a seeded population drives the real teleop loop under both
+conditions, with the study's counterbalanced order and trials, and writes the logs ``ula study analyze`` reads.
+
+Every trial is a teleop session (``ula.teleop.loop.run_session``: the same mappings, safety layer and session log
+as a person's, run as fast as the machine allows instead of in real time) in which a simulated participant
+(:mod:`ula.study.participants`) is the input device. A trial is a sequence of goals for the task's object (e.g.
+open the drawer, then close it part way); it ends ``completed`` when the last is reached, or after the design's
+``trial_s``. Placements and start poses are those of the trial's placement seed, the same under both conditions.
+
+Output: ``OUT/logs/<participant>/<order>-<condition>-<trial>.jsonl`` (finished trials are kept: a rerun goes on
+where it stopped), ``OUT/study.json`` (settings and participants), ``OUT/analysis/`` (the report).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import asdict, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ula import envs
+from ula.decoders import bundled
+from ula.errors import ArtifactError, ConfigError
+from ula.files import write_json_atomic
+from ula.human import HumanConfig
+from ula.latent import load_decoder
+from ula.settings import NonNegativeFloat, Seed, settings
+from ula.study.design import MAPPING_OF, StudyDesign, Trial, participant_id, schedule
+from ula.study.participants import (
+    EndEffectorParticipant,
+    GoalSequence,
+    LatentParticipant,
+    Participant,
+    SimulatedStick,
+    population,
+)
+from ula.teleop.backend import SimBackend
+from ula.teleop.devices import StickConfig
+from ula.teleop.ee_control import EEConfig, EndEffectorMapping
+from ula.teleop.loop import TeleopConfig, run_session
+from ula.teleop.mappings import LatentMapping
+from ula.teleop.session import SessionConfig, log_header
+from ula.teleop.session_log import SessionLog
+
+
+@settings
+class TrialTask:
+    """What a trial asks for in one environment."""
+
+    start: dict[str, float] = field(default_factory=dict)
+    """Reset options of the objects' start state."""
+    goals: tuple[tuple[float, ...], ...] = ()
+    """Goals of the object state (the task's error entries), in the order they are to be reached."""
+    tolerance: NonNegativeFloat = 0.02
+    """A goal counts as reached within this distance (the task's error unit)."""
+
+
+TRIAL_TASKS: dict[str, TrialTask] = {
+    "opening": TrialTask(start={"opening": 0.0}, goals=((0.22,), (0.06,)), tolerance=0.02),
+    "pushing": TrialTask(goals=((0.68, 0.0), (0.52, 0.24)), tolerance=0.04),
+}
+"""The trial of each task that has one: open the closed drawer fully, then close it to 6 cm; push the ball far,
+then to the left."""
+
+
+@settings
+class SimulatedStudy:
+    """Settings of a simulated study."""
+
+    env: str = "opening"
+    """Task name (one of :data:`TRIAL_TASKS`)."""
+    design: StudyDesign = field(default_factory=StudyDesign)
+    """Participants, trials per condition, trial time limit, placement seed."""
+    decoders: tuple[Path, ...] = ()
+    """Decoders of Ours, toggled in this order (none: the one that ships for the task)."""
+    human: HumanConfig = field(default_factory=lambda: HumanConfig(detour=10))
+    """How a participant picks z under Ours (``ula run``'s default simulated human)."""
+    stick: StickConfig = field(default_factory=StickConfig)
+    """The stick's deadband and scaling."""
+    ee: EEConfig = field(default_factory=EEConfig)
+    """End-Effector speeds."""
+    seed: Seed = 0
+    """Seed of the population and of the participants' stick noise."""
+
+    def __post_init__(self) -> None:
+        if envs.registry.task(self.env).name not in TRIAL_TASKS:
+            raise ConfigError(f"no study trial defined for '{self.env}'; tasks with one: {', '.join(TRIAL_TASKS)}")
+
+    @property
+    def task(self) -> TrialTask:
+        return TRIAL_TASKS[envs.registry.task(self.env).name]
+
+    def decoder_files(self) -> tuple[Path, ...]:
+        if self.decoders:
+            return self.decoders
+        shipped = bundled(envs.env_id(self.env))
+        if shipped is None:
+            raise ConfigError(f"no decoder ships for {self.env}: give one with --decoder FILE")
+        return (shipped,)
+
+
+def trial_path(out: Path, trial: Trial) -> Path:
+    """Where a trial's log goes."""
+    return Path(out) / "logs" / trial.participant / f"{trial.order:02d}-{trial.condition}-{trial.trial}.jsonl"
+
+
+def run_trial(study: SimulatedStudy, participant: Participant, index: int, trial: Trial, path: Path) -> Path:
+    """Run one trial and write its log to ``path`` (renamed into place when the trial has ended)."""
+    env_id = envs.env_id(study.env)
+    task = study.task
+    mode = MAPPING_OF[trial.condition]
+    config = SessionConfig(env=study.env, mode=mode, decoders=study.decoder_files() if mode == "latent" else (),
+                           viewer="none", log_dir=None, seed=trial.placement_seed, stick=study.stick, ee=study.ee,
+                           loop=TeleopConfig(realtime=False, duration_s=study.design.trial_s), study=trial.tag())
+    env = envs.make(env_id, control_hz=config.loop.control_hz,
+                    max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
+    placement = env.sample_placement(np.random.default_rng(trial.placement_seed))
+    backend = SimBackend(env, {**task.start, "placement": placement}, seed=trial.placement_seed)
+    goals = GoalSequence([np.array(g) for g in task.goals], env.layout.error_slice, task.tolerance)
+    seed = [study.seed, index, trial.order]
+    device: SimulatedStick
+    if mode == "latent":
+        decoders = [load_decoder(p, env_id, env.layout) for p in config.decoders]
+        mapping: Any = LatentMapping(decoders, env_id, env.layout, names=[p.stem for p in config.decoders])
+        device = LatentParticipant(participant, env, goals, study.stick, seed, decoders[0], study.human)
+    else:
+        mapping = EndEffectorMapping(study.ee)
+        device = EndEffectorParticipant(participant, env, goals, study.stick, seed, study.ee)
+    header = log_header(config, env_id, mapping, device)
+    header.update(participant_model=participant.to_dict(), goals=[list(g) for g in task.goals],
+                  tolerance=task.tolerance, placement=placement)
+    partial = path.with_name(path.name + ".partial")
+    log = SessionLog(partial, header)
+    done: Callable[[Any], bool] = lambda state: goals.update(state.obs)
+    try:
+        run_session(backend, device, mapping, None, config.loop, log, on_tick=device.tick, done=done)
+    finally:
+        log.close()
+        device.close()
+        backend.close()
+        env.close()
+    os.replace(partial, path)
+    return path
+
+
+def run_study(study: SimulatedStudy, out: Path, progress: Callable[[str], None] = print) -> list[Path]:
+    """Run every participant's trials in their counterbalanced order; returns the logs (finished ones are kept)."""
+    out = Path(out)
+    people = population(study.design.participants, study.seed)
+    record = {"format": "ula-simulated-study", "settings": _plain(asdict(study)),
+              "participants": [p.to_dict() for p in people]}
+    if (out / "study.json").exists():
+        try:
+            made = json.loads((out / "study.json").read_text())
+        except json.JSONDecodeError as exc:
+            raise ArtifactError(f"{out / 'study.json'} is corrupt; remove it or use another --out") from exc
+        if made != record:
+            raise ConfigError(f"{out} holds a study made with other settings (study.json); use another --out")
+    write_json_atomic(out / "study.json", record)
+    logs = []
+    for index, participant in enumerate(people):
+        for trial in schedule(study.design, index):
+            path = trial_path(out, trial)
+            if not path.exists():
+                path.parent.mkdir(parents=True, exist_ok=True)
+                run_trial(study, participant, index, trial, path)
+                progress(f"study: {participant_id(index)} trial {trial.order} ({trial.condition} {trial.trial}) -> "
+                         f"{path}")
+            logs.append(path)
+    if not logs:
+        raise ArtifactError("the study has no trials")
+    return logs
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return str(value) if isinstance(value, Path) else value
