@@ -10,6 +10,7 @@
     ula study metrics LOG...                                 user-study metrics of teleop session logs
     ula reproduce --preset quick|budget|full --out DIR [--ray [ADDRESS]] ...  the paper's comparison, report.md
     ula export DECODER.pt|RUN_DIR [--out DIR]                decoders as ONNX graphs for the robot side
+    ula export DATASET.h5|RUN_DIR --datasets [--out DIR]     datasets as LeRobotDatasets (v3.0)
 
 Errors print one line (``ula: error: ...``) and exit with status 2; no traceback.
 """
@@ -28,6 +29,8 @@ from ula.errors import ConfigError, UlaError
 
 STAGES = ("run", "pretrain", "rollout", "train", "eval")
 """Commands that take a preset, and so config-field flags."""
+DATASET_SUFFIXES = (".h5", ".hdf5")
+"""File endings `ula export` reads as datasets (any other file is a decoder)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -84,10 +87,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--pairs", type=count, default=None, help="state-action pairs (default: the paper's size)")
     p.add_argument("--seed", type=seed, default=0, help="seed of participants, placements, goals and noise")
     p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
-    p = sub.add_parser("export", help="decoders as ONNX graphs (normalisation, deadband and limits included)")
-    p.add_argument("source", type=Path, help="a decoder file (.pt), or a run directory (every DIR/decoders/*.pt)")
+    p = sub.add_parser("export", help="decoders as ONNX graphs (normalisation, deadband and limits included), or "
+                       "datasets as LeRobotDatasets")
+    p.add_argument("source", type=Path, help="a decoder file (.pt), a dataset file (.h5), or a run directory (every "
+                   "DIR/decoders/*.pt; with --datasets every DIR/datasets/*.h5)")
+    p.add_argument("--datasets", action="store_true",
+                   help="export the run directory's datasets (rollouts and demonstrations) as LeRobotDatasets "
+                        "(v3.0) instead of its decoders; needs pip install -e \".[lerobot]\"")
     p.add_argument("--out", type=Path, default=None,
-                   help="output directory (default: the decoder's directory, or RUN_DIR/export)")
+                   help="output directory (default: the file's directory, or RUN_DIR/export)")
     from ula.teleop import cli as teleop_cli
 
     teleop_cli.add_parsers(sub)
@@ -173,6 +181,8 @@ def _export(args: argparse.Namespace) -> int:
     from ula.errors import ArtifactError
 
     source: Path = args.source
+    if args.datasets or source.suffix in DATASET_SUFFIXES:
+        return _export_datasets(source, args.out)
     if source.is_dir():
         files = sorted((source / "decoders").glob("*.pt"))
         if not files:
@@ -187,6 +197,30 @@ def _export(args: argparse.Namespace) -> int:
         check = onnx_decoder.export(decoder, target, source=path)
         print(f"{target} ({decoder.env_id}, latent {decoder.latent_dim}): equal to {path} within "
               f"{check['max_abs_diff']:.1g} rad/s on {check['inputs']} random inputs")
+    return 0
+
+
+def _export_datasets(source: Path, out: Path | None) -> int:
+    from ula import lerobot_dataset
+    from ula.demos import DemoDataset
+    from ula.errors import ArtifactError
+
+    if source.is_dir():
+        files = sorted((source / "datasets").glob("*.h5"))
+        if not files:
+            raise ArtifactError(f"{source} holds no datasets (expected {source / 'datasets'}/*.h5)")
+        out = out or source / "export"
+    elif source.suffix not in DATASET_SUFFIXES:
+        raise ArtifactError(f"--datasets exports a run directory or a dataset file (.h5), not {source}")
+    else:
+        files, out = [source], out or source.parent
+    for path in files:  # every file checked before anything is written
+        DemoDataset.load(path)
+    lerobot_dataset.library()  # and the optional extra
+    writable_dir(out)
+    for path in files:
+        target = lerobot_dataset.export_dataset(path, out)
+        print(f"{target} (LeRobotDataset v3.0) from {path}")
     return 0
 
 

@@ -22,7 +22,7 @@ from ula.data import Dataset
 from ula.demos.participants import kinesthetic_participants, teleop_participants
 from ula.demos.tasks import SCRIPTS
 from ula.envs.arm import ArmKinematics, rotation_error
-from ula.errors import ConfigError
+from ula.errors import ArtifactError, ConfigError
 
 KINDS = ("teleop", "kinesthetic")
 DEFAULT_PAIRS = {"kinesthetic": 23_500, "teleop": 16_300}  # the paper's average |D| per method
@@ -37,6 +37,18 @@ class DemoDataset(Dataset):
     Saved as the extra HDF5 array ``/ee_to_object`` (N,), which readers of the plain format ignore."""
 
     ee_to_object: np.ndarray | None = None
+
+    @classmethod
+    def load(cls, path: Path) -> DemoDataset:
+        """A dataset file with its ``/ee_to_object`` where it has one (None where not: a rollout dataset)."""
+        dataset = super().load(path)
+        with h5py.File(path, "r") as f:
+            if "ee_to_object" in f:
+                dataset.ee_to_object = f["ee_to_object"][:]
+        if dataset.ee_to_object is not None and dataset.ee_to_object.shape != (len(dataset),):
+            raise ArtifactError(f"dataset file {path}: /ee_to_object has shape {dataset.ee_to_object.shape}, not "
+                                f"({len(dataset)},)")
+        return dataset
 
     def save(self, path: Path) -> Path:
         path = super().save(path)

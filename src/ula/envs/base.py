@@ -21,6 +21,9 @@ from ula.envs import robot
 from ula.envs.registry import MAX_JOINT_SPEED, TaskInfo
 from ula.errors import RenderError
 
+CONTROL_HZ = 10
+"""Decision rate of every task, Hz: one action is held for ``1 / CONTROL_HZ`` s."""
+
 
 @dataclass(frozen=True)
 class StateLayout:
@@ -71,7 +74,7 @@ class PandaTaskEnv(gym.Env):
         gripper: initial gripper command, "open" or "closed".
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     scene_xml: Path
     object_names: tuple[str, ...] = ()
@@ -86,7 +89,7 @@ class PandaTaskEnv(gym.Env):
 
     def __init__(
         self,
-        control_hz: float = 10.0,
+        control_hz: float = CONTROL_HZ,
         max_joint_speed: float = MAX_JOINT_SPEED,
         home_noise: float = 0.05,
         gripper: str = "closed",
