@@ -9,6 +9,7 @@
     ula teleop ENV [--decoder FILE] [--mode end-effector] ... drive the arm, gamepad or keys (docs/teleop.md)
     ula study metrics LOG...                                 user-study metrics of teleop session logs
     ula study analyze DIR [--likert CSV] [--out DIR]         a study's within-subject tests and report
+    ula study run ENV --out DIR [--participants N] ...       the simulated user study (both conditions), report
     ula reproduce --preset quick|budget|full --out DIR [--ray [ADDRESS]] ...  the paper's comparison, report.md
     ula export DECODER.pt|RUN_DIR [--out DIR]                decoders as ONNX graphs for the robot side
     ula export DATASET.h5|RUN_DIR --datasets [--out DIR]     datasets as LeRobotDatasets (v3.0)
