@@ -33,6 +33,9 @@ from ula.latent import DecoderFile
 from ula.teleop.devices import Action, InputDevice, InputSample, StickConfig, apply_stick
 from ula.teleop.ee_control import EE_MODES, EEConfig, stick_to_twist
 
+Seed = int | Sequence[int]
+"""A seed of ``numpy.random.default_rng``: one number or several (e.g. study seed, participant, trial)."""
+
 ANGLE_EASE = 0.2
 """Hand rotation error (rad) within which the stick is eased off (End-Effector)."""
 MIN_PUSH = 0.15
@@ -120,7 +123,7 @@ class SimulatedStick(InputDevice):
     name = "simulated participant"
 
     def __init__(self, participant: Participant, env: PandaTaskEnv, goals: GoalSequence, stick: StickConfig,
-                 seed: int) -> None:
+                 seed: Seed) -> None:
         self.participant, self.env, self.goals, self.stick = participant, env, goals, stick
         self.rng = np.random.default_rng(seed)
         self._queue: deque[np.ndarray] = deque([np.zeros(2)] * participant.reaction_steps)
@@ -149,7 +152,7 @@ class SimulatedStick(InputDevice):
             wanted = np.zeros(2)
         elif self.goals.current is None:
             wanted = np.zeros(2)
-        elif k % p.replan_steps == 0 or k == 0:
+        elif k % p.replan_steps == 0:
             stick, presses = self.decide()
             if presses:
                 self._pending += [Action.TOGGLE] * presses
@@ -176,7 +179,7 @@ class LatentParticipant(SimulatedStick):
     """
 
     def __init__(self, participant: Participant, env: PandaTaskEnv, goals: GoalSequence, stick: StickConfig,
-                 seed: int, decoder: DecoderFile, human: HumanConfig) -> None:
+                 seed: Seed, decoder: DecoderFile, human: HumanConfig) -> None:
         super().__init__(participant, env, goals, stick, seed)
         self.human = SimulatedHuman(env, decoder, human)
         self.dim = decoder.latent_dim
@@ -219,7 +222,7 @@ class EndEffectorParticipant(SimulatedStick):
     """Drives the End-Effector baseline along the task's demonstration script, one mode at a time."""
 
     def __init__(self, participant: Participant, env: PandaTaskEnv, goals: GoalSequence, stick: StickConfig,
-                 seed: int, ee: EEConfig) -> None:
+                 seed: Seed, ee: EEConfig) -> None:
         super().__init__(participant, env, goals, stick, seed)
         self.ee = ee
         self.kin = ArmKinematics(env)
