@@ -4,7 +4,8 @@ A script is a generator of :class:`Phase` objects, created after the env is rese
 end-effector target (a function of the current state, so a target on a moving object follows it) and when the
 phase is over: at the target (free motion), or once the object reaches its goal (contact phases, which the
 demonstrators follow in short steps). The generator runs lazily, so a later phase sees the state the earlier
-ones left. Goals are drawn from the script's generator, and recorded in :attr:`Script.goals`.
+ones left. Goals are drawn from the script's generator (or, for a study trial, given), and recorded in
+:attr:`Script.goals`. :class:`PhaseFollower` walks the phases one control step at a time.
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ class Script:
     kin: ArmKinematics
     goals: list[Any] = field(default_factory=list)
     given_goals: list[np.ndarray] | None = None
+    takes_goals: ClassVar[bool] = False
+    """Whether the script can follow ``given_goals``."""
 
     def start_options(self, rng: np.random.Generator) -> dict[str, Any]:
         """Reset options of the episode (default: the env's own start distribution)."""
@@ -70,8 +73,6 @@ class Script:
             raise ConfigError(f"the {self.env.task.name} script draws its own goals; scripts that take given goals: "
                               f"{', '.join(n for n, c in SCRIPTS.items() if c.takes_goals)}")
         return self.given_goals
-
-    takes_goals: ClassVar[bool] = False
 
     def fixed(self, name: str, pos: np.ndarray, rot: np.ndarray, **kw: Any) -> Phase:
         pose = (np.array(pos, dtype=np.float64), rot)
@@ -129,7 +130,7 @@ class PhaseFollower:
 
 class OpeningScript(Script):
     """Hook the closed fingers behind the handle (midway between the bar and the drawer front, 1 cm below the
-    bar), then pull the drawer open or push it closed to one or two goal openings."""
+    bar), then pull the drawer open or push it closed to one or two goal openings (or to the given ones)."""
 
     def _drawer(self) -> tuple[np.ndarray, np.ndarray]:
         d, m = self.env.data, self.env.model
