@@ -3,6 +3,8 @@
     ula study metrics LOG [LOG ...] [--json]
     ula study analyze DIR [--likert CSV] [--out DIR]
     ula study run ENV --out DIR [--participants N] [--trials N] [--trial-s S] [--decoder FILE ...] [--seed N]
+    ula study session --participant P03 [--env opening] [--out DIR] [--decoder FILE ...] [--device D] [--viewer V]
+                      [--trials N] [--practice-s S] [--trial-s S] [--seed N]
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ula.arguments import count, finite_float, seed, writable_dir
+from ula.arguments import count, finite_float, int_in, seed, writable_dir
 
 
 def add_parsers(sub: Any) -> None:
@@ -37,6 +39,24 @@ def add_parsers(sub: Any) -> None:
     r.add_argument("--decoder", type=Path, action="append", default=[],
                    help="decoder of Ours (give two to toggle); default: the one that ships for the task")
     r.add_argument("--seed", type=seed, default=0, help="seed of the population, their stick noise and placements")
+    ses = ssub.add_parser("session", help="one real participant: practice, trials and questionnaire per condition, "
+                                        "in their counterbalanced order (resumes; docs/teleop.md)")
+    ses.add_argument("--participant", required=True, help="participant id: P01, P02, ... (sets the order)")
+    ses.add_argument("--env", default="opening", help="task with a study trial (opening, pushing)")
+    ses.add_argument("--out", type=Path, default=Path("runs/study"), help="study folder (shared by all participants)")
+    ses.add_argument("--decoder", type=Path, action="append", default=[],
+                   help="decoder of Ours (give two to toggle); default: the one that ships for the task")
+    ses.add_argument("--device", choices=("auto", "gamepad", "keyboard"), default="auto",
+                   help="input device; auto: the gamepad if one is plugged in, else the keyboard")
+    ses.add_argument("--viewer", choices=("auto", "native", "web", "none"), default="auto",
+                   help="auto: native with a display, web (http://localhost:PORT/) without")
+    ses.add_argument("--port", type=int_in(0, 65535), default=0, help="web view port (0: first free from 8080)")
+    ses.add_argument("--trials", type=count, default=2, help="trials per condition")
+    ses.add_argument("--practice-s", type=finite_float(0.0, above=True), default=300.0,
+                   help="practice allowed before each condition, s")
+    ses.add_argument("--trial-s", type=finite_float(0.0, above=True), default=300.0,
+                   help="a trial not finished after this long ends as not completed, s")
+    ses.add_argument("--seed", type=seed, default=0, help="placement seed of the trials (trial k: SEED + k)")
 
 
 def dispatch(args: argparse.Namespace) -> int:
@@ -47,6 +67,8 @@ def dispatch(args: argparse.Namespace) -> int:
         rows = metrics_of_logs(args.logs)
         print(json.dumps([r.to_dict() for r in rows], indent=2) if args.json else format_table(rows))
         return 0
+    if args.study_command == "session":
+        return _session(args)
     from ula.study import analyze, report
 
     if args.study_command == "run":
@@ -70,4 +92,27 @@ def dispatch(args: argparse.Namespace) -> int:
         print(f"{analyze.MEASURES[measure][0]}: ours {c.means['ours']:.2f}, end-effector {c.means['end-effector']:.2f}"
               f"; F({c.df[0]},{c.df[1]}) = {c.f:.2f}, p = {c.p:.3g} (n = {c.n})")
     print(f"report: {path}")
+    return 0
+
+
+def _session(args: argparse.Namespace) -> int:
+    """``ula study session``: 0 when the participant has finished, 130 when the session stopped early."""
+    import sys
+
+    from ula.study.design import StudyDesign
+    from ula.study.protocol import StudySession, likert_path, run_participant
+    from ula.teleop.session import SessionConfig
+
+    config = StudySession(participant=args.participant, env=args.env, decoders=tuple(args.decoder),
+                          design=StudyDesign(trials=args.trials, practice_s=args.practice_s, trial_s=args.trial_s,
+                                             placement_seed=args.seed),
+                          session=SessionConfig(device=args.device, viewer=args.viewer, port=args.port, log_dir=None))
+    out = writable_dir(args.out)
+    outcome = run_participant(config, out)
+    if not outcome.finished:
+        print(f"study: {outcome.participant} stopped at {outcome.stopped}; run the same command again to go on "
+              "there", file=sys.stderr)
+        return 130
+    print(f"study: {outcome.participant} done; when every participant is: ula study analyze {out} --likert "
+          f"{likert_path(out)}")
     return 0

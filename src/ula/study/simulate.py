@@ -24,6 +24,7 @@ import numpy as np
 
 from ula import envs
 from ula.decoders import bundled
+from ula.envs import PandaTaskEnv
 from ula.errors import ArtifactError, ConfigError
 from ula.files import write_json_atomic
 from ula.human import HumanConfig
@@ -57,14 +58,35 @@ class TrialTask:
     """Goals of the object state (the task's error entries), in the order they are to be reached."""
     tolerance: NonNegativeFloat = 0.02
     """A goal counts as reached within this distance (the task's error unit)."""
+    instruction: str = ""
+    """The goals in words, as a participant is told them."""
 
 
 TRIAL_TASKS: dict[str, TrialTask] = {
-    "opening": TrialTask(start={"opening": 0.0}, goals=((0.22,), (0.06,)), tolerance=0.02),
-    "pushing": TrialTask(goals=((0.68, 0.0), (0.52, 0.24)), tolerance=0.04),
+    "opening": TrialTask(start={"opening": 0.0}, goals=((0.22,), (0.06,)), tolerance=0.02,
+                         instruction="open the closed drawer all the way, then push it back until about 6 cm "
+                                     "stay open"),
+    "pushing": TrialTask(goals=((0.68, 0.0), (0.52, 0.24)), tolerance=0.04,
+                         instruction="push the ball away from the robot, then over to the left"),
 }
 """The trial of each task that has one: open the closed drawer fully, then close it to 6 cm; push the ball far,
 then to the left."""
+
+
+def trial_task(env: str) -> TrialTask:
+    """The trial of task ``env`` (a name or Gymnasium id); a task without one is a :class:`ConfigError`."""
+    name = envs.registry.task(env).name
+    if name not in TRIAL_TASKS:
+        raise ConfigError(f"no study trial defined for '{env}'; tasks with one: {', '.join(TRIAL_TASKS)}")
+    return TRIAL_TASKS[name]
+
+
+def trial_scene(env: PandaTaskEnv, task: TrialTask, placement_seed: int) -> tuple[dict[str, Any], GoalSequence]:
+    """A trial's reset options (the task's start state, the placement drawn with ``placement_seed``) and its goals
+    (fresh: none reached yet). The simulated and the real study set up every trial through this."""
+    placement = env.sample_placement(np.random.default_rng(placement_seed))
+    goals = GoalSequence([np.array(g) for g in task.goals], env.layout.error_slice, task.tolerance)
+    return {**task.start, "placement": placement}, goals
 
 
 @settings
@@ -87,12 +109,11 @@ class SimulatedStudy:
     """Seed of the population and of the participants' stick noise."""
 
     def __post_init__(self) -> None:
-        if envs.registry.task(self.env).name not in TRIAL_TASKS:
-            raise ConfigError(f"no study trial defined for '{self.env}'; tasks with one: {', '.join(TRIAL_TASKS)}")
+        trial_task(self.env)
 
     @property
     def task(self) -> TrialTask:
-        return TRIAL_TASKS[envs.registry.task(self.env).name]
+        return trial_task(self.env)
 
     def decoder_files(self) -> tuple[Path, ...]:
         if self.decoders:
@@ -118,9 +139,9 @@ def run_trial(study: SimulatedStudy, participant: Participant, index: int, trial
                            loop=TeleopConfig(realtime=False, duration_s=study.design.trial_s), study=trial.tag())
     env = envs.make(env_id, control_hz=config.loop.control_hz,
                     max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
-    placement = env.sample_placement(np.random.default_rng(trial.placement_seed))
-    backend = SimBackend(env, {**task.start, "placement": placement}, seed=trial.placement_seed)
-    goals = GoalSequence([np.array(g) for g in task.goals], env.layout.error_slice, task.tolerance)
+    options, goals = trial_scene(env, task, trial.placement_seed)
+    placement = options["placement"]
+    backend = SimBackend(env, options, seed=trial.placement_seed)
     seed = [study.seed, index, trial.order]
     device: SimulatedStick
     if mode == "latent":

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import asdict, field, replace
 from pathlib import Path
 from typing import Annotated, Any
@@ -18,7 +19,7 @@ from ula.errors import ConfigError, ViewerError
 from ula.latent import load_decoder
 from ula.settings import PositiveFloat, Seed, settings
 from ula.study.design import StudyTag
-from ula.teleop.backend import SimBackend
+from ula.teleop.backend import RobotState, SimBackend
 from ula.teleop.devices import InputDevice, StickConfig
 from ula.teleop.ee_control import EEConfig, EndEffectorMapping
 from ula.teleop.gamepad import GamepadConfig, GamepadDevice, KeyboardConfig, KeyboardDevice
@@ -131,12 +132,18 @@ def resolve_viewer(kind: str) -> str:
     return "native" if (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) else "web"
 
 
-def teleop(config: SessionConfig, announce=print) -> SessionResult:
+def teleop(config: SessionConfig, announce: Callable[[str], None] = print, *, device: InputDevice | None = None,
+           done: Callable[[RobotState], bool] | None = None, log_path: Path | None = None) -> SessionResult:
     """Run one teleoperation session in the simulator.
 
     Args:
         config: the session's settings.
         announce: where to say what was started (URL of the web view, log file, layout); ``print`` by default.
+        device: an input device (not yet connected) to use instead of the one ``config.device`` names; scripts
+            and tests pass a :class:`ula.teleop.devices.ScriptedDevice`.
+        done: called with the state at every decision; True ends the session as ``completed`` (a study trial's
+            goals are reached).
+        log_path: the log file to write, instead of a new name in ``config.log_dir``.
 
     Returns:
         The session's result (reason it ended, steps, log path, timing).
@@ -150,19 +157,20 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
     backend = SimBackend(env, config.reset_options, seed=config.seed)
     mapping = make_mapping(config, backend)
     viewer: Viewer = make_viewer(resolve_viewer(config.viewer), fps=config.viewer_fps, port=config.port)
-    device = make_device(config, viewer)
+    device = device if device is not None else make_device(config, viewer)
     log = None
     try:
         device.connect()
         viewer.open(backend.model, backend.data, backend.env.scene_xml)
         if getattr(viewer, "url", None):
             announce(f"teleop: browser view at {viewer.url} (127.0.0.1 only)")
-        if config.log_dir is not None:
-            path = session_path(config.log_dir, config.env.lower().replace("/", "-"), mapping.kind)
-            log = SessionLog(path, log_header(config, env_id, mapping, device))
-            announce(f"teleop: logging to {path}")
+        if log_path is None and config.log_dir is not None:
+            log_path = session_path(config.log_dir, config.env.lower().replace("/", "-"), mapping.kind)
+        if log_path is not None:
+            log = SessionLog(log_path, log_header(config, env_id, mapping, device))
+            announce(f"teleop: logging to {log_path}")
         announce(f"teleop: {env_id}, {mapping.kind} ({', '.join(mapping.modes)}), {device.name}; {device.controls}")
-        return run_session(backend, device, mapping, viewer, config.loop, log)
+        return run_session(backend, device, mapping, viewer, config.loop, log, done=done)
     finally:
         if log is not None:
             log.close()
