@@ -35,5 +35,9 @@ class ViewerError(TeleopError):
     """A viewer cannot be opened here (no display, no browser support)."""
 
 
+class RobotError(TeleopError):
+    """A real arm refused a command or stopped on its own (reflex, lost connection, wrong setup)."""
+
+
 class MissingExtraError(UlaError):
     """A feature needs an optional dependency that is not installed."""

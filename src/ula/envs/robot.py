@@ -1,6 +1,7 @@
 """The Franka Emika Panda: published limits and kinematics, and the command guard every command passes.
 
-All figures are Franka's published data for the Panda arm (joint order 1..7).
+All figures are Franka's published data for the Panda arm (joint order 1..7); :data:`FR3` holds the Franka
+Research 3's, whose joint ranges differ, for a real arm that may be either (:func:`tightest`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,12 @@ QDD_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 # Joint torque limits (N m).
 TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 
+# Franka Research 3 (its datasheet's joint space limits): same kinematics as the Panda, other ranges and rates.
+FR3_Q_MIN = np.array([-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159])
+FR3_Q_MAX = np.array([2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159])
+FR3_QD_MAX = np.array([2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26])
+FR3_QDD_MAX = np.full(7, 10.0)
+
 # Modified (Craig) DH parameters, one row per joint: a_{i-1} (m), d_i (m), alpha_{i-1} (rad).
 DH_A = np.array([0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088])
 DH_D = np.array([0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0])
@@ -38,6 +45,32 @@ HOME_Q = np.array([0.0, -0.171, 0.0, -2.637, 0.0, 2.466, np.pi / 4])
 
 GRIPPER_OPEN = 0.04  # m per finger
 GRIPPER_CLOSED = 0.0
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Joint limits of one arm, (7,) each, joint order 1..7."""
+
+    q_min: np.ndarray
+    """Lower position limits, rad."""
+    q_max: np.ndarray
+    """Upper position limits, rad."""
+    qd_max: np.ndarray
+    """Speed limits, rad/s."""
+    qdd_max: np.ndarray
+    """Acceleration limits, rad/s^2."""
+
+
+PANDA = JointLimits(Q_MIN, Q_MAX, QD_MAX, QDD_MAX)
+FR3 = JointLimits(FR3_Q_MIN, FR3_Q_MAX, FR3_QD_MAX, FR3_QDD_MAX)
+
+
+def tightest(*limits: JointLimits) -> JointLimits:
+    """Limits that hold for every one of ``limits``: an arm that may be a Panda or an FR3 stays inside both."""
+    return JointLimits(q_min=np.max([lim.q_min for lim in limits], axis=0),
+                       q_max=np.min([lim.q_max for lim in limits], axis=0),
+                       qd_max=np.min([lim.qd_max for lim in limits], axis=0),
+                       qdd_max=np.min([lim.qdd_max for lim in limits], axis=0))
 
 
 def _mdh(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
@@ -75,7 +108,8 @@ def velocity_limit(max_joint_speed: float) -> np.ndarray:
     return np.minimum(np.full(N_JOINTS, max_joint_speed), QD_MAX)
 
 
-def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray = QD_MAX) -> np.ndarray:
+def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray = QD_MAX,
+                   limits: JointLimits = PANDA) -> np.ndarray:
     """Make a joint-velocity command safe to send to the arm.
 
     A command with any non-finite entry becomes a stop (all zeros): a corrupt command must never move the arm.
@@ -86,7 +120,8 @@ def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray 
         qd: (7,) commanded joint velocities, rad/s.
         q: (7,) current joint positions, rad.
         dt: control period the command is held for, s.
-        qd_max: (7,) velocity limits to clip to, rad/s (never above the Panda's).
+        qd_max: (7,) velocity limits to clip to, rad/s (never above those of ``limits``).
+        limits: the arm's joint limits (the Panda's by default).
 
     Returns:
         (7,) safe joint velocities, rad/s.
@@ -94,10 +129,10 @@ def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray 
     qd = np.asarray(qd, dtype=np.float64).reshape(-1)
     if qd.shape != (N_JOINTS,) or not np.all(np.isfinite(qd)) or not np.all(np.isfinite(q)):
         return np.zeros(N_JOINTS)
-    limit = np.minimum(np.asarray(qd_max, dtype=np.float64), QD_MAX)
+    limit = np.minimum(np.asarray(qd_max, dtype=np.float64), limits.qd_max)
     qd = np.clip(qd, -limit, limit)
-    room_up = np.maximum(Q_MAX - q, 0.0) / dt
-    room_down = np.maximum(q - Q_MIN, 0.0) / dt
+    room_up = np.maximum(limits.q_max - q, 0.0) / dt
+    room_down = np.maximum(q - limits.q_min, 0.0) / dt
     return np.clip(qd, -room_down, room_up)
 
 

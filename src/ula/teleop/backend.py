@@ -1,8 +1,9 @@
-"""Robot backends: what the control loop talks to. The simulator is one; a real arm would be another.
+"""Robot backends: what the control loop talks to. The simulator is one; a real arm is another
+(:mod:`ula.teleop.franka`).
 
 A backend reports the robot's state, takes joint-velocity commands (already passed through the safety layer)
 and gripper commands, and lets time pass: the simulator steps its physics for the requested time, a real arm's
-backend would only wait for its own controller. Everything else in ``ula.teleop`` (devices, mappings, the safety
+backend only checks on its own controller. Everything else in ``ula.teleop`` (devices, mappings, the safety
 layer, logs, viewers) is the same for both.
 """
 
@@ -48,6 +49,8 @@ class RobotBackend:
 
     #: Identifier of the task (Gymnasium id), checked against decoders.
     env_id: str = ""
+    #: Joint limits the safety layer keeps every command inside (the Panda's; a real arm may name tighter ones).
+    limits: robot.JointLimits = robot.PANDA
 
     def state(self) -> RobotState:
         """The current state."""

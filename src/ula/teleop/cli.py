@@ -2,6 +2,7 @@
 
     ula teleop ENV [--decoder FILE [--decoder FILE2]] [--device gamepad|keyboard] [--viewer auto|native|web|none]
     ula teleop ENV --mode end-effector ...
+    ula teleop ENV --robot franka --robot-host HOST ...
     ula study metrics LOG [LOG ...] [--json]
 """
 
@@ -31,6 +32,11 @@ def add_parsers(sub: Any) -> None:
                         "keys with the browser view)")
     p.add_argument("--viewer", choices=("auto", "native", "web", "none"), default="auto",
                    help="auto: native with a display, web (http://localhost:PORT/) without")
+    p.add_argument("--robot", choices=("sim", "franka"), default="sim",
+                   help="sim: the MuJoCo simulator; franka: a real Panda / FR3 through franky (pip install "
+                        "'ula[franka]'; docs/teleop.md)")
+    p.add_argument("--robot-host", default=None,
+                   help="address of the arm's FCI interface (default: ula.teleop.franka.FrankaConfig.host)")
     p.add_argument("--port", type=int_in(0, 65535), default=0, help="web view port (0: first free from 8080)")
     p.add_argument("--rate", type=finite_float(0.0, above=True), default=10.0, help="decision rate, Hz")
     p.add_argument("--duration", type=finite_float(0.0, above=True), default=None, help="end after this many seconds")
@@ -61,6 +67,7 @@ def dispatch(args: argparse.Namespace) -> int:
         return 0
     from ula.errors import ConfigError
     from ula.teleop.devices import StickConfig
+    from ula.teleop.franka import FrankaConfig
     from ula.teleop.gamepad import GamepadConfig
     from ula.teleop.loop import TeleopConfig, timing_summary
     from ula.teleop.metrics import format_table, metrics_of_logs
@@ -78,10 +85,11 @@ def dispatch(args: argparse.Namespace) -> int:
             raise ConfigError(f"--reset takes KEY=NUMBER, a finite number (e.g. opening=0.12), got '{item}'")
     loop = TeleopConfig(control_hz=args.rate, inner_hz=max(50.0, args.rate), duration_s=args.duration,
                         safety=SafetyConfig(max_joint_speed=args.max_joint_speed))
-    config = SessionConfig(env=args.env, mode=args.mode, decoders=tuple(args.decoder), device=args.device,
-                           viewer=args.viewer, port=args.port, log_dir=None if args.no_log else args.log_dir,
-                           seed=args.seed, reset_options=options, loop=loop,
-                           stick=StickConfig(deadband=args.deadband, scale=args.scale),
+    franka = FrankaConfig(host=args.robot_host) if args.robot_host else FrankaConfig()
+    config = SessionConfig(env=args.env, robot=args.robot, franka=franka, mode=args.mode,
+                           decoders=tuple(args.decoder), device=args.device, viewer=args.viewer, port=args.port,
+                           log_dir=None if args.no_log else args.log_dir, seed=args.seed, reset_options=options,
+                           loop=loop, stick=StickConfig(deadband=args.deadband, scale=args.scale),
                            gamepad=dataclasses.replace(GamepadConfig(), index=args.gamepad_index))
     result = teleop(config)
     timing = timing_summary(result)

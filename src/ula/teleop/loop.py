@@ -115,7 +115,7 @@ def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, vi
     viewer = viewer or Viewer()
     period, n_inner = cfg.period, cfg.n_inner
     inner_dt = period / n_inner
-    safety = SafetyLayer(cfg.safety)
+    safety = SafetyLayer(cfg.safety, backend.limits)
     watchdog = Watchdog(cfg.safety.watchdog_timeout_s)
     gripper = backend.state().gripper_open
     stopped = False

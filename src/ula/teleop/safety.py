@@ -5,13 +5,16 @@ the arm inside its limits, applied in this order on every command sent (the loop
 see ``ula.teleop.loop``):
 
 1. **Non-finite** command or state (NaN, inf): stop (all zeros).
-2. **Velocity**: each joint clipped to ``max_joint_speed`` and never above the Panda's ``QD_MAX``.
+2. **Velocity**: each joint clipped to ``max_joint_speed`` and never above the arm's speed limit.
 3. **Workspace**: the end-effector (site "ee") must stay in an axis-aligned box (robot base frame). The part of
    its Cartesian velocity that would leave the box within one command period is removed (damped least squares
    on the position Jacobian); outside the box only motion back inside is allowed.
-4. **Acceleration**: the change from the previous command is at most ``QDD_MAX * accel_scale * dt`` per joint.
+4. **Acceleration**: the change from the previous command is at most ``qdd_max * accel_scale * dt`` per joint.
 5. **Position**: joints slow down linearly inside ``position_margin`` of a limit and never cross it
    (``ula.envs.robot.guard_velocity`` bounds the motion within one period by the room left).
+
+The arm's limits (``ula.envs.robot.JointLimits``) are the Panda's unless the backend names others: a real arm
+that may be an FR3 uses the tightest of both (``RobotBackend.limits``).
 6. A last uniform scaling of the whole command keeps the predicted end-effector inside the box (steps 4-5 act
    per joint and may bend the direction).
 
@@ -44,7 +47,7 @@ class SafetyConfig:
     max_joint_speed: PositiveFloat = 1.0
     """Per-joint speed cap, rad/s (each joint also stays under its ``QD_MAX``)."""
     accel_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
-    """Fraction of the Panda's acceleration limits ``QDD_MAX`` (rad/s^2) allowed between commands."""
+    """Fraction of the arm's acceleration limits (rad/s^2; the Panda's ``QDD_MAX``) allowed between commands."""
     position_margin: NonNegativeFloat = 0.05
     """Distance to a joint limit inside which motion toward the limit slows down linearly, rad."""
     workspace_min: tuple[float, float, float] = (0.15, -0.6, 0.03)
@@ -64,12 +67,14 @@ class SafetyLayer:
 
     Args:
         config: the limits.
+        limits: the arm's joint limits (the Panda's by default; a backend's ``limits``).
     """
 
-    def __init__(self, config: SafetyConfig | None = None) -> None:
+    def __init__(self, config: SafetyConfig | None = None, limits: robot.JointLimits = robot.PANDA) -> None:
         self.config = config or SafetyConfig()
-        self.qd_limit = np.minimum(np.full(robot.N_JOINTS, self.config.max_joint_speed), robot.QD_MAX)
-        self.qdd_limit = robot.QDD_MAX * self.config.accel_scale
+        self.limits = limits
+        self.qd_limit = np.minimum(np.full(robot.N_JOINTS, self.config.max_joint_speed), limits.qd_max)
+        self.qdd_limit = limits.qdd_max * self.config.accel_scale
         self.box_lo = np.asarray(self.config.workspace_min, dtype=np.float64)
         self.box_hi = np.asarray(self.config.workspace_max, dtype=np.float64)
         self.prev = np.zeros(robot.N_JOINTS)
@@ -121,9 +126,9 @@ class SafetyLayer:
         out = ramped
         # Position: slow down inside the margin, never cross the limit.
         m = self.config.position_margin
-        up = lim * np.clip((robot.Q_MAX - q) / m, 0.0, 1.0) if m > 0 else lim
-        down = lim * np.clip((q - robot.Q_MIN) / m, 0.0, 1.0) if m > 0 else lim
-        guarded = robot.guard_velocity(np.clip(out, -down, up), q, dt, lim)
+        up = lim * np.clip((self.limits.q_max - q) / m, 0.0, 1.0) if m > 0 else lim
+        down = lim * np.clip((q - self.limits.q_min) / m, 0.0, 1.0) if m > 0 else lim
+        guarded = robot.guard_velocity(np.clip(out, -down, up), q, dt, lim, self.limits)
         if not np.array_equal(guarded, out):
             acted.append("position")
         out = guarded

@@ -20,6 +20,7 @@ from ula.settings import PositiveFloat, Seed, settings
 from ula.teleop.backend import SimBackend
 from ula.teleop.devices import InputDevice, StickConfig
 from ula.teleop.ee_control import EEConfig, EndEffectorMapping
+from ula.teleop.franka import FrankaBackend, FrankaConfig
 from ula.teleop.gamepad import GamepadConfig, GamepadDevice, KeyboardConfig, KeyboardDevice
 from ula.teleop.loop import SessionResult, TeleopConfig, run_session
 from ula.teleop.mappings import LatentMapping, Mapping
@@ -29,6 +30,7 @@ from ula.teleop.viewers import NativeViewer, Viewer
 MODES = ("latent", "end-effector")
 DEVICES = ("auto", "gamepad", "keyboard")
 VIEWERS = ("auto", "native", "web", "none")
+ROBOTS = ("sim", "franka")
 
 
 @settings
@@ -37,6 +39,8 @@ class SessionConfig:
 
     env: str = "opening"
     """Task name or Gymnasium id."""
+    robot: str = "sim"
+    """"sim" (the MuJoCo simulator) or "franka" (a real Panda / FR3 through franky, settings in ``franka``)."""
     mode: str = "latent"
     """"latent" (learned decoders) or "end-effector" (the baseline)."""
     decoders: tuple[Path, ...] = ()
@@ -66,6 +70,8 @@ class SessionConfig:
     """Which gamepad and its button layout (its ``stick`` field is replaced by ``stick`` above)."""
     ee: EEConfig = field(default_factory=EEConfig)
     """End-effector baseline speeds and damping."""
+    franka: FrankaConfig = field(default_factory=FrankaConfig)
+    """Address, watchdog and motion settings of a real arm (``robot="franka"``)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -74,6 +80,14 @@ class SessionConfig:
             raise ConfigError(f"unknown device '{self.device}'; choose {' or '.join(DEVICES)}")
         if self.viewer not in VIEWERS:
             raise ConfigError(f"unknown viewer '{self.viewer}'; choose one of {', '.join(VIEWERS)}")
+        if self.robot not in ROBOTS:
+            raise ConfigError(f"unknown robot '{self.robot}'; choose {' or '.join(ROBOTS)}")
+        if self.robot == "franka":
+            if not self.loop.realtime:
+                raise ConfigError("a real arm runs in real time: loop.realtime must be True with robot 'franka'")
+            if self.franka.watchdog_ms / 1000.0 < 2.0 / self.loop.inner_hz:
+                raise ConfigError(f"franka.watchdog_ms must cover two inner steps ({2000.0 / self.loop.inner_hz:.0f} "
+                                  f"ms at inner_hz {self.loop.inner_hz:g}), got {self.franka.watchdog_ms}")
 
     def decoder_files(self, env_id: str) -> tuple[Path, ...]:
         """The decoders of latent mode: those given, or the one shipped for a built-in task."""
@@ -99,7 +113,14 @@ def make_device(config: SessionConfig, viewer: Viewer | None = None) -> InputDev
     return KeyboardDevice(KeyboardConfig(stick=config.stick))
 
 
-def make_mapping(config: SessionConfig, backend: SimBackend) -> Mapping:
+def make_backend(config: SessionConfig, env: envs.PandaTaskEnv) -> SimBackend | FrankaBackend:
+    """The simulator, or the real arm ``config.franka`` names (connected, not moved)."""
+    if config.robot == "franka":
+        return FrankaBackend(env, config.franka, config.reset_options, seed=config.seed)
+    return SimBackend(env, config.reset_options, seed=config.seed)
+
+
+def make_mapping(config: SessionConfig, backend: SimBackend | FrankaBackend) -> Mapping:
     """Latent actions from the decoder files, or the end-effector baseline."""
     if config.mode == "end-effector":
         return EndEffectorMapping(config.ee)
@@ -129,7 +150,7 @@ def resolve_viewer(kind: str) -> str:
 
 
 def teleop(config: SessionConfig, announce=print) -> SessionResult:
-    """Run one teleoperation session in the simulator.
+    """Run one teleoperation session, in the simulator or on a real arm (``config.robot``).
 
     Args:
         config: the session's settings.
@@ -144,7 +165,10 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
         announce(f"teleop: decoder {config.decoders[0]} (ships with ula: `default` preset, seed 0)")
     env = envs.make(env_id, control_hz=config.loop.control_hz,
                     max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
-    backend = SimBackend(env, config.reset_options, seed=config.seed)
+    backend = make_backend(config, env)
+    if config.robot == "franka":
+        announce(f"teleop: Franka at {config.franka.host}; the decoder sees the objects fixed where the scene's reset "
+                 "puts them (a real arm does not measure them); reset moves the arm home slowly")
     mapping = make_mapping(config, backend)
     viewer: Viewer = make_viewer(resolve_viewer(config.viewer), fps=config.viewer_fps, port=config.port)
     device = make_device(config, viewer)
@@ -170,7 +194,7 @@ def teleop(config: SessionConfig, announce=print) -> SessionResult:
 
 
 def _header(config: SessionConfig, env_id: str, mapping: Mapping, device: InputDevice) -> dict[str, Any]:
-    return {"env_id": env_id, "mapping": mapping.kind, "modes": list(mapping.modes),
+    return {"env_id": env_id, "robot": config.robot, "mapping": mapping.kind, "modes": list(mapping.modes),
             "decoders": [str(p) for p in config.decoders], "device": device.name,
             "joystick": getattr(device, "joystick_name", ""), "control_hz": config.loop.control_hz,
             "inner_hz": config.loop.inner_hz, "deadband": config.stick.deadband, "seed": config.seed,
