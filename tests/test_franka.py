@@ -184,7 +184,9 @@ def test_nonfinite_commands_never_move_the_arm(backend, sim):
     q0 = sim_q(sim)
     for bad in (np.full(7, np.nan), np.array([np.inf, 0, 0, 0, 0, 0, 0.0]), np.ones(6)):
         drive(backend, bad, 0.15)
-    assert np.abs(sim_q(sim) - q0).max() < 5e-3  # franky-sim's idle hold lets joint 7 chatter by ~2 mrad
+    # The 6-entry command, taken as velocities, would move joints by ~0.15 rad; franky-sim's idle hold lets joint 7
+    # chatter by a few mrad (5.0 seen on busy cores).
+    assert np.abs(sim_q(sim) - q0).max() < 0.02
 
 
 def test_reset_moves_home(backend, sim, env):
