@@ -79,6 +79,7 @@ class Comparison:
         n: units in the test.
         means: condition -> mean over units.
         sds: condition -> standard deviation over units.
+        medians: condition -> median over units.
         f: the ANOVA's F.
         df: (effect, error) degrees of freedom.
         p: its p-value.
@@ -91,6 +92,7 @@ class Comparison:
     n: int
     means: dict[str, float]
     sds: dict[str, float]
+    medians: dict[str, float]
     f: float
     df: tuple[int, int]
     p: float
@@ -183,13 +185,15 @@ def _compare(measure: str, units: str, values: dict[str, dict[str, float]], wilc
              CONDITIONS[1]: float(np.mean(b)) if len(b) else math.nan}
     sds = {CONDITIONS[0]: float(np.std(a, ddof=1)) if len(a) > 1 else math.nan,
            CONDITIONS[1]: float(np.std(b, ddof=1)) if len(b) > 1 else math.nan}
+    medians = {CONDITIONS[0]: float(np.median(a)) if len(a) else math.nan,
+               CONDITIONS[1]: float(np.median(b)) if len(b) else math.nan}
     f, df, p, ng2, wp = math.nan, (1, max(len(a) - 1, 0)), math.nan, math.nan, None
     if len(a) >= 2 and np.any(a != b):
         rows = [{"unit": u, "condition": c, "y": v[c]} for u, v in paired.items() for c in CONDITIONS]
         f, df, p, ng2 = _rm_anova(rows, "y", "unit")
         if wilcoxon:
             wp = float(_pingouin().wilcoxon(a, b).iloc[0]["p_val"])
-    return Comparison(measure, units, len(a), means, sds, f, df, p, ng2, wp)
+    return Comparison(measure, units, len(a), means, sds, medians, f, df, p, ng2, wp)
 
 
 def read_likert(path: Path) -> list[dict[str, Any]]:

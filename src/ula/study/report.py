@@ -30,7 +30,8 @@ def _row(c: Comparison, name: str, unit: str = "") -> str:
     a, b = CONDITIONS
     u = f" {unit}" if unit else ""
     wil = f" | {_p(c.wilcoxon_p)}" if c.wilcoxon_p is not None else ""
-    return (f"| {name} | {c.n} | {_num(c.means[a])} ± {_num(c.sds[a])}{u} | {_num(c.means[b])} ± {_num(c.sds[b])}{u} "
+    return (f"| {name} | {c.n} | {_num(c.means[a])} ± {_num(c.sds[a])}{u} ({_num(c.medians[a])}) "
+            f"| {_num(c.means[b])} ± {_num(c.sds[b])}{u} ({_num(c.medians[b])}) "
             f"| F({c.df[0]},{c.df[1]}) = {_num(c.f)} | {_p(c.p)} | {_num(c.ng2, 3)}{wil} |")
 
 
@@ -80,8 +81,9 @@ def write_report(analysis: StudyAnalysis, out: Path, title: str = "User study") 
              f"{len(participants)} participants, {len(analysis.trials)} trials ({done} completed)."
              + (f" Left out (a condition missing): {', '.join(analysis.excluded)}." if analysis.excluded else ""),
              "", "## Measures", "",
-             ("Mean ± SD over participants (each participant's mean over their trials); one-way repeated-measures "
-              "ANOVA (pingouin). Rows \"per trial\" take each participant x trial pair as a unit."), "",
+             ("Mean ± SD (median) over participants (each participant's mean over their trials); one-way "
+              "repeated-measures ANOVA (pingouin). Rows \"per trial\" take each participant x trial pair as a "
+              "unit."), "",
              f"| measure | n | {LABELS[CONDITIONS[0]]} | {LABELS[CONDITIONS[1]]} | F | p | ng2 |",
              "|---|---|---|---|---|---|---|"]
     for measure, (name, unit, _) in MEASURES.items():
@@ -98,8 +100,8 @@ def write_report(analysis: StudyAnalysis, out: Path, title: str = "User study") 
         lines += ["## Questionnaire", "", "| scale | items | Cronbach's alpha (95 % CI) |", "|---|---|---|"]
         lines += [f"| {r.scale} | {r.items} | {_num(r.alpha)} ({_num(r.ci[0])}, {_num(r.ci[1])}) |"
                   for r in analysis.reliability]
-        lines += ["", ("Scale scores (mean of the items, reverse-scored items recoded), per participant: "
-                       "repeated-measures ANOVA and Wilcoxon signed-rank test."), "",
+        lines += ["", ("Scale scores (mean of the items, reverse-scored items recoded), mean ± SD (median) over "
+                       "participants: repeated-measures ANOVA and Wilcoxon signed-rank test."), "",
                   f"| scale | n | {LABELS[CONDITIONS[0]]} | {LABELS[CONDITIONS[1]]} | F | p | ng2 | Wilcoxon p |",
                   "|---|---|---|---|---|---|---|---|"]
         lines += [_row(c, c.measure) for c in analysis.scales]
