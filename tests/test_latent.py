@@ -216,7 +216,7 @@ def test_output_is_never_above_the_pandas_limits(opening_env, decoder_factory, s
     assert np.all(np.abs(a) <= robot.QD_MAX)
 
 
-@pytest.mark.parametrize("name", sorted(envs.TASKS))
+@pytest.mark.parametrize("name", sorted(n for n, t in envs.TASKS.items() if t.comparison))
 def test_every_task_ships_its_documented_decoder_and_it_fits_the_env(name):
     from ula.decoders import bundled
 

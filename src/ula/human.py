@@ -39,6 +39,8 @@ from ula.errors import ConfigError
 from ula.latent import DecoderFile
 from ula.settings import NonNegative, NonNegativeFloat, Positive, PositiveFloat, settings
 
+CONTROL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_EQ_ACTIVE)
+"""What the look-ahead's control vectors hold: the actuator controls and which equalities are on."""
 DETOUR_RETRY = 5e-3
 """Change of the observation (rad, m) after which a two-stroke search that found nothing is tried again."""
 
@@ -149,13 +151,18 @@ class SimulatedHuman:
         if start is None:
             start = (env.physics_state()[None], env.observation()[None], env.data.ctrl[None])
         states, obs, ctrl = (np.repeat(x, n // len(x), axis=0) for x in start)
+        # Which equalities are on (a grasp weld) is not in the physics state, and mujoco.rollout resets it to the
+        # model's default unless the control carries it: every plan keeps the env's (the gripper is not in z).
+        eq_active = np.broadcast_to(env.data.eq_active.astype(np.float64), (n, env.n_substeps, env.model.neq))
+        self._probe.eq_active[:] = env.data.eq_active
         costs, errors = np.empty(n), np.empty(n)
         for h in range(plans.shape[1]):
             actions = self.decoder(plans[:, h], obs)
             ctrl[:, env.arm_ctrl], states[:, self._state_act] = env.commands(
                 actions, states[:, self._state_q], states[:, self._state_act], ctrl[:, env.arm_ctrl])
-            control = np.repeat(ctrl[:, None, :], env.n_substeps, axis=1)
-            traj, _ = self._pool.rollout(env.model, self._scratch, states, control, nstep=env.n_substeps)
+            control = np.concatenate([np.repeat(ctrl[:, None, :], env.n_substeps, axis=1), eq_active], axis=2)
+            traj, _ = self._pool.rollout(env.model, self._scratch, states, control, nstep=env.n_substeps,
+                                         control_spec=CONTROL_SPEC)
             states = traj[:, -1]
             for i in range(n):
                 mujoco.mj_setState(env.model, self._probe, states[i], spec)

@@ -1,4 +1,5 @@
-"""Decoders that ship with ula, one per built-in task, so ``ula teleop TASK`` drives the arm right after install.
+"""Decoders that ship with ula, one per task of the paper's comparison, so ``ula teleop TASK`` drives the arm right
+after install (Household has none yet).
 
 Each is the ``ours`` decoder of seed 0 of the ``default`` preset (``ula run TASK --seed 0``), copied from
 ``docs/results/default/TASK_s0/ours.pt``; how well each does is in that folder's README. User scenes have none.

@@ -93,6 +93,13 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
              error="end-effector to the cup's target", goals=((-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0)),
              coverage_edges=_edges(np.linspace(-0.3, 0.3, 13)),  # the hand along the row; cups at -0.2, 0, 0.2 m
              reach_weight=5.0, demonstrator=True, comparison="followup"),
+    # The user study's multi-object task (not in the comparison). Its success is the five latched subtasks in
+    # ``info``; the state error is the bowl's y (the user sits at -y), with one goal: the bowl pulled 7 cm into
+    # the user's side (subtask b holds from y = -0.15 m).
+    TaskInfo("household", "ula/Household-v0", "ula.envs.household:HouseholdEnv", latent_dim=2, unit="m",
+             error="bowl y (toward the user at -y)", goals=((-0.22,),),
+             coverage_edges=_edges(np.linspace(-0.30, 0.10, 9)),  # the bowl's y: 5 cm from the user's side out
+             reach_weight=5.0),
 )}
 """The built-in tasks, in the paper's order."""
 

@@ -34,7 +34,8 @@ from ula.files import atomic_path, write_json_atomic
 from ula.human import HumanConfig
 from ula.pretrain import PretrainConfig
 
-ENVIRONMENTS = tuple(registry.TASKS)
+ENVIRONMENTS = tuple(t.name for t in registry.TASKS.values() if t.comparison)
+"""The tasks of the paper's comparison (the user study's Household is not one)."""
 MAIN_ENVIRONMENTS = registry.in_comparison("main")
 """The paper's first comparison (Fig. 3); Reaching is its follow-up (Fig. 4)."""
 

@@ -1,0 +1,204 @@
+"""Household: clear the clutter, pull the bowl over, pick up the cup, pour, drop the cup in the bin (scene:
+docs/environments.md)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ula.envs.base import PandaTaskEnv
+from ula.envs.registry import TASKS
+from ula.envs.robot import ASSETS
+from ula.errors import EnvironmentSpecError
+
+FREE_BODIES = ("clutter1", "clutter2", "bowl", "cup")
+CLUTTER_HALF = 0.025  # m, half the clutter cubes' side
+CUP_RADIUS = 0.035  # m, outer
+GRASP_HEIGHT = 0.06  # m, the cup's grasp site above its base
+USER_EDGE_Y = -0.55  # m, the table's edge where the user sits (beside the robot's base)
+BIN_INNER = 0.09  # m, half the bin's inner side
+BIN_WALL = 0.08  # m, height of the bin's walls
+
+GRASP_RADIUS = 0.03  # m: the gripper closing grasps the cup if the fingertip centre is this near its grasp site
+CLEARED = 0.10  # m a clutter cube must move from its start spot
+PULLED = 0.40  # m: the bowl is pulled once its centre is this near the user's edge (y <= -0.15 m)
+LIFTED = 0.05  # m the held cup's base must rise above the table
+POUR_TILT = np.deg2rad(100.0)  # rad from the vertical
+POUR_RADIUS = 0.05  # m, horizontal distance of the mouth from the bowl's centre while pouring
+RESTING = 0.05  # m/s: the cup rests in the bin when slower than this
+SUBTASKS = {"a": "clutter cleared", "b": "bowl pulled", "c": "cup lifted", "d": "poured", "e": "cup dropped in bin"}
+
+# p(M): start spots on the table (m, robot base frame), drawn per episode and kept apart (FOOTPRINT, MIN_GAP).
+PLACEMENT_RANGE = {
+    "clutter1_x": (0.35, 0.60), "clutter1_y": (-0.30, -0.10),
+    "clutter2_x": (0.35, 0.60), "clutter2_y": (-0.30, -0.10),
+    "bowl_x": (0.50, 0.62), "bowl_y": (-0.06, 0.06),
+    "cup_x": (0.45, 0.60), "cup_y": (0.15, 0.28),
+    "bin_x": (0.25, 0.40), "bin_y": (0.32, 0.40),
+}
+FOOTPRINT = {"clutter1": 0.036, "clutter2": 0.036, "bowl": 0.08, "cup": CUP_RADIUS, "bin": 0.142}  # m, radius
+MIN_GAP = 0.02  # m between footprints
+MAX_DRAWS = 10_000
+
+
+class HouseholdEnv(PandaTaskEnv):
+    """Panda, two clutter cubes, a bowl, a cup and a bin. s_O = (object positions, cup pose and grasp, bin).
+
+    The observation is (q1..q7, clutter1_x, clutter1_y, clutter2_x, clutter2_y, bowl_x, bowl_y, cup_x, cup_y,
+    cup_z, tilt, held, mouth_dx, mouth_dy, mouth_dz, bin_x, bin_y): positions in m (``cup_*`` the cup's base),
+    ``tilt`` the angle of the cup's axis from the vertical (rad), ``held`` 1 while the grasp weld is on,
+    ``mouth_d*`` the cup's mouth minus the centre of the bowl's rim (m). The entropy term uses the positions of
+    everything the arm can move (clutter, bowl, cup: 9 entries, m); the state error the bowl's y (toward the user).
+
+    The cup is grasped by a weld equality (``grasp`` in ``assets/household.xml``), not by friction: when the
+    gripper is commanded from open to closed with the fingertip centre within :data:`GRASP_RADIUS` of the cup's
+    grasp site, the weld switches on, holding the cup in its pose relative to the hand at that moment; when the
+    gripper is commanded open it switches off and the cup falls. The check runs in :meth:`apply_command`, so
+    ``step`` and the teleoperation backend both pass it; :meth:`commands` (the batch look-ahead) is untouched.
+
+    ``info()`` adds ``subtasks`` (:data:`SUBTASKS`: a..e -> bool, latched within the episode at each ``info()``)
+    and ``success`` (all five).
+
+    Reset options: ``placement`` (dict of :data:`PLACEMENT_RANGE`'s keys), ``q`` (7 joint positions),
+    ``gripper_open`` (bool, default True), ``cup_held`` (bool: the cup starts upright in the closed hand with the
+    weld on, its grasp site at the fingertip centre).
+    """
+
+    scene_xml = ASSETS / "household.xml"
+    object_names = ("clutter1_x", "clutter1_y", "clutter2_x", "clutter2_y", "bowl_x", "bowl_y", "cup_x", "cup_y",
+                    "cup_z", "tilt", "held", "mouth_dx", "mouth_dy", "mouth_dz", "bin_x", "bin_y")
+    entropy_names = ("clutter1_x", "clutter1_y", "clutter2_x", "clutter2_y", "bowl_x", "bowl_y", "cup_x", "cup_y",
+                     "cup_z")
+    error_names = ("bowl_y",)
+    contact_sites = ("clutter1", "clutter2", "bowl", "cup_grasp")
+    task = TASKS["household"]
+    placement_range = PLACEMENT_RANGE
+
+    def __init__(self, gripper: str = "open", **kwargs: Any) -> None:
+        super().__init__(gripper=gripper, **kwargs)
+        m = self.model
+        self._qpos = {n: m.joint(n).qposadr[0] for n in FREE_BODIES}
+        self._qvel = {n: m.joint(n).dofadr[0] for n in FREE_BODIES}
+        self._body = {n: m.body(n).id for n in (*FREE_BODIES, "bin", "hand")}
+        self._site = {n: m.site(n).id for n in ("cup_grasp", "cup_mouth", "bowl", "bin")}
+        self._grasp = m.equality("grasp").id
+        self._held_pose = (m.eq_data[self._grasp, 3:6].copy(), m.eq_data[self._grasp, 6:10].copy())
+        self._starts: dict[str, np.ndarray] = {}
+        self._done = dict.fromkeys(SUBTASKS, False)
+        self._last_open = self.gripper_open
+
+    # ----- placement and reset -----
+    def sample_placement(self, rng: np.random.Generator) -> dict[str, float]:
+        """Start spots from :data:`PLACEMENT_RANGE`, redrawn until every two footprints are ``MIN_GAP`` apart."""
+        for _ in range(MAX_DRAWS):
+            p = super().sample_placement(rng)
+            xy = {n: np.array([p[f"{n}_x"], p[f"{n}_y"]]) for n in FOOTPRINT}
+            names = list(FOOTPRINT)
+            if all(np.linalg.norm(xy[a] - xy[b]) >= FOOTPRINT[a] + FOOTPRINT[b] + MIN_GAP
+                   for i, a in enumerate(names) for b in names[i + 1:]):
+                return p
+        raise EnvironmentSpecError(f"no placement keeps the objects apart in {MAX_DRAWS} draws: widen PLACEMENT_RANGE")
+
+    def apply_placement(self, placement: dict[str, float]) -> None:
+        # The bin is static: move its body. The free bodies' start spots are their default poses (qpos0).
+        self.model.body("bin").pos[:2] = (placement["bin_x"], placement["bin_y"])
+        for name in FREE_BODIES:
+            adr = self.model.joint(name).qposadr[0]
+            z = CLUTTER_HALF if name.startswith("clutter") else 0.0
+            self.model.qpos0[adr:adr + 7] = (placement[f"{name}_x"], placement[f"{name}_y"], z, 1.0, 0.0, 0.0, 0.0)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start a trial: objects at the placement's spots, subtasks cleared, the gripper open (or the cup held)."""
+        options = dict(options or {})
+        held = bool(options.get("cup_held", False))
+        options.setdefault("gripper_open", not held)  # every episode starts with its own gripper command
+        super().reset(seed=seed, options=options)
+        if held:  # the closed fingers rest on the cup's wall
+            for name in ("finger_joint1", "finger_joint2"):
+                self.data.qpos[self.model.joint(name).qposadr[0]] = CUP_RADIUS
+            mujoco.mj_forward(self.model, self.data)
+        self._last_open = self.gripper_open
+        self._done = dict.fromkeys(SUBTASKS, False)
+        return self.observation(), self.info()
+
+    def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        d = self.data
+        for name in FREE_BODIES:
+            d.qpos[self._qpos[name]:self._qpos[name] + 7] = self.model.qpos0[self._qpos[name]:self._qpos[name] + 7]
+            d.qvel[self._qvel[name]:self._qvel[name] + 6] = 0.0
+        self._starts = {n: d.qpos[self._qpos[n]:self._qpos[n] + 2].copy() for n in ("clutter1", "clutter2")}
+        d.eq_active[self._grasp] = 0
+        if options.get("cup_held", False):
+            self.model.eq_data[self._grasp, 3:6], self.model.eq_data[self._grasp, 6:10] = self._held_pose
+            mujoco.mj_kinematics(self.model, d)
+            pos, quat = np.zeros(3), np.zeros(4)
+            hand = self._body["hand"]
+            mujoco.mju_mulPose(pos, quat, d.xpos[hand], d.xquat[hand], *self._held_pose)
+            d.qpos[self._qpos["cup"]:self._qpos["cup"] + 7] = (*pos, *quat)
+            d.eq_active[self._grasp] = 1
+
+    # ----- the grasp -----
+    def apply_command(self, action: np.ndarray) -> np.ndarray:
+        qd = super().apply_command(action)
+        self.update_grasp()
+        return qd
+
+    def update_grasp(self) -> None:
+        """Switch the grasp weld for the current gripper command: on when the command has just turned closed with
+        the cup's grasp site between the fingers, off whenever the gripper is commanded open."""
+        d, g = self.data, self._grasp
+        if self.gripper_open:
+            d.eq_active[g] = 0
+        elif self._last_open and not d.eq_active[g] and self.grasp_distance() <= GRASP_RADIUS:
+            # Weld the cup where it is now: the relative pose hand -> cup of this moment, so nothing jumps.
+            hand, cup = self._body["hand"], self._body["cup"]
+            inv_pos, inv_quat = np.zeros(3), np.zeros(4)
+            mujoco.mju_negPose(inv_pos, inv_quat, d.xpos[hand], d.xquat[hand])
+            pos, quat = np.zeros(3), np.zeros(4)
+            mujoco.mju_mulPose(pos, quat, inv_pos, inv_quat, d.xpos[cup], d.xquat[cup])
+            self.model.eq_data[g, 3:6], self.model.eq_data[g, 6:10] = pos, quat
+            d.eq_active[g] = 1
+        self._last_open = self.gripper_open
+
+    def grasp_distance(self) -> float:
+        """Distance from the fingertip centre to the cup's grasp site, m."""
+        return float(np.linalg.norm(self.data.site_xpos[self._site["cup_grasp"]] - self.ee_position()))
+
+    @property
+    def held(self) -> bool:
+        """Whether the grasp weld holds the cup."""
+        return bool(self.data.eq_active[self._grasp])
+
+    # ----- state and subtasks -----
+    def object_state(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        data = self.data if data is None else data
+        xy = [data.xpos[self._body[n]][:2] for n in ("clutter1", "clutter2", "bowl")]
+        cup = data.xpos[self._body["cup"]]
+        axis_z = float(np.clip(data.xmat[self._body["cup"]][8], -1.0, 1.0))  # z of the cup's axis in the world
+        mouth = data.site_xpos[self._site["cup_mouth"]] - data.site_xpos[self._site["bowl"]]
+        return np.array([*np.concatenate(xy), *cup, np.arccos(axis_z), float(data.eq_active[self._grasp]), *mouth,
+                         *data.xpos[self._body["bin"]][:2]])
+
+    def subtasks_now(self) -> dict[str, bool]:
+        """Which subtasks the current state shows (before latching); d needs the bowl pulled now, e needs d done."""
+        d = self.data
+        s = dict(zip(self.object_names, self.object_state(), strict=True))
+        cleared = all(np.linalg.norm(d.xpos[self._body[n]][:2] - self._starts[n]) >= CLEARED
+                      for n in ("clutter1", "clutter2"))
+        pulled = s["bowl_y"] - USER_EDGE_Y <= PULLED
+        held = self.held
+        poured = (held and pulled and s["tilt"] >= POUR_TILT and np.hypot(s["mouth_dx"], s["mouth_dy"]) <= POUR_RADIUS
+                  and s["mouth_dz"] >= 0.0)
+        cup = d.xpos[self._body["cup"]] - d.xpos[self._body["bin"]]
+        speed = float(np.linalg.norm(d.qvel[self._qvel["cup"]:self._qvel["cup"] + 3]))
+        dropped = (self._done["d"] and not held and bool(np.all(np.abs(cup[:2]) <= BIN_INNER))
+                   and cup[2] <= BIN_WALL and speed <= RESTING)
+        return {"a": cleared, "b": pulled, "c": held and s["cup_z"] >= LIFTED, "d": poured, "e": dropped}
+
+    def info(self) -> dict[str, Any]:
+        for key, now in self.subtasks_now().items():
+            self._done[key] = self._done[key] or bool(now)
+        return {**super().info(), "subtasks": dict(self._done), "success": all(self._done.values())}
+
