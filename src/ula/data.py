@@ -6,6 +6,7 @@ On-disk format (HDF5, one file per dataset)::
     /actions            (N, 7)     float64   joint velocities sent to the arm, rad/s
     /next_observations  (N, n_obs) float64   s_{t+1}
     /episode            (N,)       int32     episode index of each pair
+    /off_table          (N,)       int8      objects off the table after the step (optional: files before it lack it)
     attrs: format="ula-dataset", format_version, env_id, state_layout (JSON), source (JSON: policy kind,
            files, seed), ula_version, created (ISO time)
 
@@ -63,6 +64,8 @@ class Dataset:
     env_id: str
     layout: envs.StateLayout
     source: dict[str, Any]
+    off_table: np.ndarray | None = None
+    """(N,) objects off the table after each pair's step (``PandaTaskEnv.off_table``); None where not recorded."""
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -73,6 +76,8 @@ class Dataset:
             for name in ("observations", "actions", "next_observations"):
                 f.create_dataset(name, data=getattr(self, name), compression="gzip")
             f.create_dataset("episode", data=self.episode.astype(np.int32))
+            if self.off_table is not None:
+                f.create_dataset("off_table", data=np.asarray(self.off_table, dtype=np.int8))
             f.attrs.update(
                 format=FORMAT,
                 format_version=FORMAT_VERSION,
@@ -105,6 +110,7 @@ class Dataset:
                     env_id=str(f.attrs["env_id"]),
                     layout=envs.StateLayout.from_dict(json.loads(f.attrs["state_layout"])),
                     source=json.loads(f.attrs["source"]),
+                    off_table=f["off_table"][:].astype(np.int64) if "off_table" in f else None,
                 )
         except (OSError, KeyError, ValueError) as exc:
             raise ArtifactError(f"dataset file {path} is corrupt or unreadable ({exc})") from exc
@@ -115,6 +121,8 @@ class Dataset:
         """Refuse arrays of inconsistent shapes or with NaN/inf: they would train a decoder that commands nonsense."""
         n, dims = len(self.actions), len(self.layout.names)
         shapes = {"observations": (n, dims), "next_observations": (n, dims), "episode": (n,)}
+        if self.off_table is not None:
+            shapes["off_table"] = (n,)
         if self.actions.ndim != 2 or self.actions.shape[1] != 7:
             raise ArtifactError(f"dataset file {path}: /actions has shape {self.actions.shape}, not (N, 7)")
         for name, shape in shapes.items():
@@ -189,7 +197,7 @@ def collect(env_name: str, policies: list[Policy], n_pairs: int, seed: int, sour
         source: provenance stored in the file.
     """
     env = envs.make(env_name)
-    obs_l, act_l, next_l, ep_l = [], [], [], []
+    obs_l, act_l, next_l, ep_l, off_l = [], [], [], [], []
     share = int(np.ceil(n_pairs / len(policies)))
     episode = 0
     for policy in policies:
@@ -200,8 +208,9 @@ def collect(env_name: str, policies: list[Policy], n_pairs: int, seed: int, sour
             while not done:
                 action = policy(obs)
                 sent = env.unwrapped.guard(action)  # record exactly what the arm receives
-                nxt, _, terminated, truncated, _ = env.step(sent)
+                nxt, _, terminated, truncated, info = env.step(sent)
                 obs_l.append(obs), act_l.append(sent), next_l.append(nxt), ep_l.append(episode)
+                off_l.append(info["off_table"])
                 obs, done = nxt, terminated or truncated
                 count += 1
             episode += 1
@@ -215,6 +224,7 @@ def collect(env_name: str, policies: list[Policy], n_pairs: int, seed: int, sour
         env_id=env.spec.id,
         layout=env.unwrapped.layout,
         source=source,
+        off_table=np.array(off_l[:n]),
     )
 
 
@@ -242,7 +252,18 @@ def coverage(dataset: Dataset, edges: np.ndarray, motion_eps: float = 1e-3) -> d
         "increasing_by_bin": [int(c) for c in up],
         "decreasing_by_bin": [int(c) for c in down],
         "pairs": len(dataset),
+        **off_table_episodes(dataset),
     }
+
+
+def off_table_episodes(dataset: Dataset) -> dict[str, int]:
+    """``episodes`` in the dataset and, where recorded, ``episodes_off_table``: those with an object off the table
+    at their last pair."""
+    ends = np.flatnonzero(np.append(dataset.episode[1:] != dataset.episode[:-1], True))
+    out = {"episodes": len(ends)}
+    if dataset.off_table is not None:
+        out["episodes_off_table"] = int(np.sum(dataset.off_table[ends] > 0))
+    return out
 
 
 def moves_through_every_bin(cov: dict[str, Any], min_share: float = 0.005) -> bool:

@@ -89,6 +89,7 @@ class _Driver:
             "final_error": result["final_error"],
             "closest_error": result["closest_error"],
             "final_state": result["trajectory"][-1],
+            "off_table": result["off_table"],
             **{k: result[k] for k in EFFORT},
         }
 
@@ -119,8 +120,9 @@ def evaluate(env_name: str, decoder: DecoderFile, config: EvalConfig, progress: 
     thread; every episode is the same as with one worker (episodes are independent and seeded by index).
 
     Returns:
-        dict with per-episode records, the mean / std of the final and the closest state error, and the mean
-        effort per episode (``mean_<effort>`` for each of :data:`EFFORT`).
+        dict with per-episode records, the mean / std of the final and the closest state error, the mean
+        effort per episode (``mean_<effort>`` for each of :data:`EFFORT`), and how many episodes ended with an
+        object off the table.
     """
     cases = _cases(env_name, config)
     n = len(cases)
@@ -158,6 +160,7 @@ def evaluate(env_name: str, decoder: DecoderFile, config: EvalConfig, progress: 
         "mean_closest_error": float(closest.mean()),
         "std_closest_error": float(closest.std(ddof=1)) if len(closest) > 1 else 0.0,
         **{f"mean_{k}": float(np.mean([e[k] for e in episodes])) for k in EFFORT},
+        "episodes_off_table": sum(e["off_table"] > 0 for e in episodes),
         "n": len(episodes),
         "episodes": episodes,
     }

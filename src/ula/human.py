@@ -244,7 +244,8 @@ def run_episode(env: Any, human: SimulatedHuman, goal: np.ndarray, options: dict
         dict with 'final_error' (distance between goal and final object state), 'closest_error' (the paper's
         metric: distance to the closest object state reached), 'trajectory' (object error part per step),
         'z' (inputs chosen), and the effort: 'input_changes' (steps whose input differs from the one before,
-        starting from a released stick), 'searches' and 'detours' (two-stroke searches made and plans followed).
+        starting from a released stick), 'searches' and 'detours' (two-stroke searches made and plans followed),
+        'off_table' (objects off the table at the end).
     """
     base: PandaTaskEnv = env.unwrapped
     obs, _ = env.reset(seed=seed, options=options)
@@ -272,4 +273,5 @@ def run_episode(env: Any, human: SimulatedHuman, goal: np.ndarray, options: dict
         "input_changes": int(np.any(held[1:] != held[:-1], axis=1).sum()),
         "searches": human.searches,
         "detours": human.detours,
+        "off_table": base.off_table(),
     }

@@ -20,7 +20,7 @@ from torch import nn
 
 import ula
 from ula.data import Dataset
-from ula.envs import StateLayout, robot
+from ula.envs import StateLayout, registry, robot
 from ula.errors import ArtifactError, ConfigError
 from ula.files import atomic_path
 from ula.settings import NonNegativeFloat, Positive, PositiveFloat, Seed, settings
@@ -115,7 +115,7 @@ class DecoderFile:
 
     def check_env(self, env_id: str, layout: StateLayout) -> None:
         """Raise if this decoder was made for another environment or state layout."""
-        if env_id != self.env_id:
+        if not registry.drives(self.env_id, env_id):
             raise ArtifactError(f"decoder was trained for '{self.env_id}', not '{env_id}'; train one for "
                                 f"'{env_id}' with `ula train`")
         if layout.names != self.layout.names:

@@ -12,7 +12,7 @@ on local disk (no hub access), so it is what LeRobot itself writes::
         meta/ula.json                           ula's provenance: env_id, state_layout, source, ula_version, ...
 
 One frame per state-action pair, one LeRobot episode per ula episode, at the environments' control rate
-(:data:`ula.envs.CONTROL_HZ`). Features, all float64 (the library stores them as given; the library's
+(:data:`ula.envs.CONTROL_HZ`). Features, float64 unless said (the library stores them as given; the library's
 ``LeRobotDataset[i]`` hands them out as float32 tensors, :func:`read_dataset` reads the float64 values):
 
     observation.state       (n_obs,)  s_t, one name per entry of the state layout
@@ -20,6 +20,7 @@ One frame per state-action pair, one LeRobot episode per ula episode, at the env
     next.observation.state  (n_obs,)  s_{t+1}, stored (not rebuilt from the next frame: an episode's last pair
                                       and a dataset cut short have no next frame)
     ee_to_object            (1,)      demonstration sets only (:class:`ula.demos.DemoDataset`), m
+    off_table               (1,)      int64: objects off the table after the step (datasets that record it)
 
 The task of every frame is ``"<env_id> <source kind>"`` (e.g. ``"ula/Opening-v0 sac-snapshots"``). ula's own
 metadata lives in the sidecar ``meta/ula.json``, which LeRobot readers ignore, so :func:`read_dataset` gives back
@@ -55,6 +56,7 @@ SIDECAR = "meta/ula.json"
 SUFFIX = ".lerobot"
 """Name ending of an exported dataset's folder."""
 STATE, ACTION, NEXT_STATE, EE_TO_OBJECT = "observation.state", "action", "next.observation.state", "ee_to_object"
+OFF_TABLE = "off_table"
 _MODULES = ("ledataset.datasets.lerobot_dataset", "lerobot.datasets.lerobot_dataset")
 
 
@@ -106,6 +108,8 @@ def features(dataset: Dataset) -> dict[str, dict[str, Any]]:
            NEXT_STATE: dict(state)}
     if getattr(dataset, "ee_to_object", None) is not None:
         out[EE_TO_OBJECT] = {"dtype": "float64", "shape": (1,), "names": None}
+    if dataset.off_table is not None:
+        out[OFF_TABLE] = {"dtype": "int64", "shape": (1,), "names": None}
     return out
 
 
@@ -148,6 +152,8 @@ def export_dataset(dataset_path: Path, out_dir: Path) -> Path:
                 buffer[NEXT_STATE] = list(dataset.next_observations[rows])
                 if extra is not None:
                     buffer[EE_TO_OBJECT] = list(np.asarray(extra[rows], dtype=np.float64)[:, None])
+                if dataset.off_table is not None:
+                    buffer[OFF_TABLE] = list(np.asarray(dataset.off_table[rows], dtype=np.int64)[:, None])
                 out.save_episode(episode_data=buffer)
         finally:  # closes the library's parquet writers: left open, they write into the folder when collected
             out.finalize()
@@ -196,6 +202,8 @@ def read_dataset(lerobot_dir: Path) -> Dataset:
         "episode": ids[table.column("episode_index").to_numpy()].astype(np.int32),
         "env_id": meta["env_id"], "layout": envs.StateLayout.from_dict(meta["state_layout"]), "source": meta["source"],
     }
+    if OFF_TABLE in table.column_names:
+        fields["off_table"] = _column(table, OFF_TABLE).reshape(-1).astype(np.int64)
     if EE_TO_OBJECT in table.column_names:
         dataset: Dataset = DemoDataset(**fields, ee_to_object=_column(table, EE_TO_OBJECT).reshape(-1))
     else:

@@ -119,6 +119,7 @@ class IntrinsicRewardWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, config: RewardConfig, reward_fn: IntrinsicReward | None = None) -> None:
         super().__init__(env)
+        self._penalty = config.off_table_penalty
         layout = env.unwrapped.layout
         self._slice = slice(*layout.entropy_slice)
         self.reward_fn = reward_fn or IntrinsicReward(config, layout.entropy_slice[1] - layout.entropy_slice[0])
@@ -132,6 +133,8 @@ class IntrinsicRewardWrapper(gym.Wrapper):
     def step(self, action):
         obs, _, terminated, truncated, info = self.env.step(action)
         reward, terms = self.reward_fn(obs[self._slice], info["ee_to_object"])
+        if self._penalty:
+            reward -= self._penalty * info["off_table"]
         self._moved = max(self._moved, float(np.linalg.norm(obs[self._slice] - self._start)))
         info = {**info, **terms, "object_moved": self._moved}
         return obs, reward, terminated, truncated, info

@@ -41,6 +41,9 @@ class RewardConfig:
     """Number of recent object states searched for neighbours."""
     distance_weight: NonNegativeFloat = 1.0
     """Weight of the end-effector-to-object distance term."""
+    off_table_penalty: NonNegativeFloat = 0.0
+    """Subtracted from the reward at every step, per object off the table (``PandaTaskEnv.off_table``): the
+    affordance option. 0: the paper's reward, under which pushing things off the table is novelty like any other."""
 
     def __post_init__(self) -> None:
         if self.buffer_size < self.k:

@@ -25,6 +25,10 @@ CONTROL_HZ = 10
 """Decision rate of every task, Hz: one action is held for ``1 / CONTROL_HZ`` s."""
 
 
+OFF_TABLE_DEPTH = 0.05
+"""m below the table top (z = 0) at which a loose body counts as off the table."""
+
+
 @dataclass(frozen=True)
 class StateLayout:
     """Names the entries of an observation, so that artifacts can check they were made for the same state.
@@ -86,6 +90,8 @@ class PandaTaskEnv(gym.Env):
     """p(M): uniform range per placement key ('x', 'y' in m, 'yaw' in rad), drawn per episode."""
     placement_body: str | None = None
     """The static body the default :meth:`apply_placement` moves (None: nothing to move)."""
+    loose_bodies: tuple[str, ...] = ()
+    """Bodies that can leave the table (a free ball, cup, box): :meth:`off_table` counts those that did."""
 
     def __init__(
         self,
@@ -112,6 +118,7 @@ class PandaTaskEnv(gym.Env):
         self._gripper_ctrl = self.model.actuator("gripper").id
         self._ee = self.model.site("ee").id
         self._contact_sites = [self.model.site(n).id for n in self.contact_sites]
+        self._loose = [self.model.body(n).id for n in self.loose_bodies]
         self.placement = self.sample_placement(np.random.default_rng(0))
         self.apply_placement(self.placement)
 
@@ -257,8 +264,16 @@ class PandaTaskEnv(gym.Env):
         """s = (q, s_O) of ``data`` (default: the env's own)."""
         return np.concatenate([self.joint_positions(data), self.object_state(data)])
 
+    def off_table(self, data: mujoco.MjData | None = None) -> int:
+        """How many :attr:`loose_bodies` of ``data`` are off the table: more than :data:`OFF_TABLE_DEPTH` below its
+        top (fallen; every scene's floor is 1 m down). The affordance the paper's method lacked: it learned to push
+        things off the table."""
+        data = self.data if data is None else data
+        return sum(int(data.xpos[b][2] < -OFF_TABLE_DEPTH) for b in self._loose)
+
     def info(self) -> dict[str, Any]:
-        return {"ee_to_object": self.ee_to_object(), "warnings": int(self.data.warning.number.sum())}
+        return {"ee_to_object": self.ee_to_object(), "warnings": int(self.data.warning.number.sum()),
+                "off_table": self.off_table()}
 
     def physics_state(self) -> np.ndarray:
         """Full physics state (for look-ahead with ``mujoco.rollout``)."""

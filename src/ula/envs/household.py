@@ -47,7 +47,7 @@ class HouseholdEnv(PandaTaskEnv):
     """Panda, two clutter cubes, a bowl, a cup and a bin. s_O = (object positions, cup pose and grasp, bin).
 
     The observation is (q1..q7, clutter1_x, clutter1_y, clutter2_x, clutter2_y, bowl_x, bowl_y, cup_x, cup_y,
-    cup_z, tilt, held, mouth_dx, mouth_dy, mouth_dz, bin_x, bin_y): positions in m (``cup_*`` the cup's base),
+    cup_z, mouth_dx, mouth_dy, mouth_dz, tilt, held, bin_x, bin_y): positions in m (``cup_*`` the cup's base),
     ``tilt`` the angle of the cup's axis from the vertical (rad), ``held`` 1 while the grasp weld is on,
     ``mouth_d*`` the cup's mouth minus the centre of the bowl's rim (m). The entropy term uses the positions of
     everything the arm can move (clutter, bowl, cup: 9 entries, m); the state error the bowl's y (toward the user).
@@ -68,11 +68,12 @@ class HouseholdEnv(PandaTaskEnv):
 
     scene_xml = ASSETS / "household.xml"
     object_names = ("clutter1_x", "clutter1_y", "clutter2_x", "clutter2_y", "bowl_x", "bowl_y", "cup_x", "cup_y",
-                    "cup_z", "tilt", "held", "mouth_dx", "mouth_dy", "mouth_dz", "bin_x", "bin_y")
-    entropy_names = ("clutter1_x", "clutter1_y", "clutter2_x", "clutter2_y", "bowl_x", "bowl_y", "cup_x", "cup_y",
-                     "cup_z")
+                    "cup_z", "mouth_dx", "mouth_dy", "mouth_dz", "tilt", "held", "bin_x", "bin_y")
+    entropy_names: tuple[str, ...] = ("clutter1_x", "clutter1_y", "clutter2_x", "clutter2_y", "bowl_x", "bowl_y",
+                                      "cup_x", "cup_y", "cup_z")
     error_names = ("bowl_y",)
     contact_sites = ("clutter1", "clutter2", "bowl", "cup_grasp")
+    loose_bodies = FREE_BODIES
     task = TASKS["household"]
     placement_range = PLACEMENT_RANGE
 
@@ -178,7 +179,7 @@ class HouseholdEnv(PandaTaskEnv):
         cup = data.xpos[self._body["cup"]]
         axis_z = float(np.clip(data.xmat[self._body["cup"]][8], -1.0, 1.0))  # z of the cup's axis in the world
         mouth = data.site_xpos[self._site["cup_mouth"]] - data.site_xpos[self._site["bowl"]]
-        return np.array([*np.concatenate(xy), *cup, np.arccos(axis_z), float(data.eq_active[self._grasp]), *mouth,
+        return np.array([*np.concatenate(xy), *cup, *mouth, np.arccos(axis_z), float(data.eq_active[self._grasp]),
                          *data.xpos[self._body["bin"]][:2]])
 
     def subtasks_now(self) -> dict[str, bool]:
@@ -201,4 +202,22 @@ class HouseholdEnv(PandaTaskEnv):
         for key, now in self.subtasks_now().items():
             self._done[key] = self._done[key] or bool(now)
         return {**super().info(), "subtasks": dict(self._done), "success": all(self._done.values())}
+
+
+class HouseholdCarryEnv(HouseholdEnv):
+    """Household with the cup in the hand at every reset (``cup_held`` defaults to True): the scene of its second
+    latent space, pre-trained on carrying, tilting and setting down the held cup.
+
+    The entropy term uses the cup's base and mouth (cup_x .. mouth_dz, 6 entries in m: where the cup is and which
+    way it points, in metres, as Pouring's lip height is); the state error the mouth relative to the bowl's rim.
+    There is no reach term (the hand holds the cup). Decoders made here drive ``ula/Household-v0`` too (same state
+    layout; the registry's ``drives``).
+    """
+
+    entropy_names = ("cup_x", "cup_y", "cup_z", "mouth_dx", "mouth_dy", "mouth_dz")
+    error_names = ("mouth_dx", "mouth_dy", "mouth_dz")
+    task = TASKS["household-carry"]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        return super().reset(seed=seed, options={"cup_held": True, **(options or {})})
 

@@ -32,6 +32,7 @@ class PushingEnv(PandaTaskEnv):
     entropy_names = ("ball_x", "ball_y")
     error_names = ("ball_x", "ball_y")
     contact_sites = ("ball",)
+    loose_bodies = ("ball",)
     task = TASKS["pushing"]
     placement_range = PLACEMENT_RANGE
 

@@ -56,6 +56,9 @@ class TaskInfo:
     """Place in the paper's comparison: "main" (its Fig. 3), "followup" (Reaching, its Fig. 4) or "" (none)."""
     kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the environment class (a user scene's spec path)."""
+    drives: str = ""
+    """Gymnasium id of another task whose scene this one's decoders also drive (same state layout): a latent
+    space pre-trained on one phase of that task ("" where none)."""
 
     @property
     def qd_limit(self) -> np.ndarray:
@@ -100,6 +103,12 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
              error="bowl y (toward the user at -y)", goals=((-0.22,),),
              coverage_edges=_edges(np.linspace(-0.30, 0.10, 9)),  # the bowl's y: 5 cm from the user's side out
              reach_weight=5.0),
+    # Household's second latent space: pre-trained with the cup in the hand, for carrying, pouring and dropping.
+    # The state error is the cup's mouth relative to the bowl's rim, with one goal: 5 cm above its centre.
+    TaskInfo("household-carry", "ula/HouseholdCarry-v0", "ula.envs.household:HouseholdCarryEnv", latent_dim=2,
+             unit="m", error="cup mouth relative to the bowl's rim", goals=((0.0, 0.0, 0.05),),
+             coverage_edges=_edges(np.linspace(-0.40, 0.40, 9)),  # the mouth's x offset from the bowl, 10 cm bins
+             reach_weight=0.0, drives="ula/Household-v0"),
 )}
 """The built-in tasks, in the paper's order."""
 
@@ -108,6 +117,13 @@ def builtin(key: str) -> TaskInfo | None:
     """The built-in task of a name or Gymnasium id (any case), or None."""
     key = key.lower()
     return TASKS.get(key) or next((t for t in TASKS.values() if t.env_id.lower() == key), None)
+
+
+def drives(decoder_env_id: str, env_id: str) -> bool:
+    """Whether a decoder made for ``decoder_env_id`` may drive ``env_id``: the same task, or one whose ``drives``
+    names it."""
+    made_for = builtin(decoder_env_id)
+    return decoder_env_id == env_id or (made_for is not None and made_for.drives == env_id)
 
 
 def in_comparison(part: str) -> tuple[str, ...]:
