@@ -224,8 +224,8 @@ def _export_datasets(source: Path, out: Path | None) -> int:
         files, out = [source], out or source.parent
     for path in files:  # every file checked before anything is written
         DemoDataset.load(path)
-    lerobot_dataset.library()  # and the optional extra
     writable_dir(out)
+    lerobot_dataset.library()  # and the optional extra
     for path in files:
         target = lerobot_dataset.export_dataset(path, out)
         print(f"{target} (LeRobotDataset v3.0) from {path}")
