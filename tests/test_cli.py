@@ -110,6 +110,7 @@ def test_a_stage_output_without_its_record_is_made_again(tmp_path):
     assert json.loads(provenance.stamp_path(decoder).read_text())["settings"]["latent"]["epochs"] == 6
 
 
+@pytest.mark.slow  # ~45 s; in CI the full-disk test covers a stopped run resuming (and kill_resume.py, kill -9)
 def test_ctrl_c_stops_the_run_and_its_ablation_and_a_rerun_resumes(tmp_path, cli):
     preset = tmp_path / "longer.json"
     preset.write_text(json.dumps({"base": "quick", "pretrain": {"total_steps": 2400}}))

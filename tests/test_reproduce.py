@@ -273,6 +273,7 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys, quick_r
         reproduce(preset("full", envs=("opening",)), out, jobs=1)
 
 
+@pytest.mark.slow  # ~40 s: every method of one environment, both humans, the report
 def test_quick_all_methods_on_reaching(tmp_path):
     out = tmp_path / "repro"
     summary = reproduce(preset("quick", envs=("reaching",)), out, jobs=1, log=lambda _: None)
