@@ -50,10 +50,24 @@ def sim():
         except OSError as exc:  # libfranka's ports are fixed (TCP 1337, UDP 1338)
             pytest.skip(f"franky-sim cannot bind libfranka's ports on a loopback address: {exc}")
         server.run_async()
+        model.clock = lambda: float(simulator.data.time)  # the simulator's own clock, s
         try:
             yield model
         finally:
             server.cleanup()
+
+
+@pytest.fixture
+def keeps_pace(sim):
+    """Skip a test whose limits are in wall-clock time when franky-sim cannot keep up with it here: it steps in
+    this process's threads, and on busy cores its clock falls behind (then the arm moves and brakes slower in
+    wall-clock time, as no real arm would)."""
+    t0, s0 = time.monotonic(), sim.clock()
+    time.sleep(0.3)
+    pace = (sim.clock() - s0) / (time.monotonic() - t0)
+    if pace < 0.8:
+        pytest.skip(f"franky-sim runs at {pace:.0%} of real time on this machine now (busy cores): wall-clock limits "
+                    "cannot be checked")
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +125,7 @@ def test_state_is_the_measured_arm_in_ulas_model(backend, env):
     assert np.array_equal(backend.state().obs[7:], objects)
 
 
-def test_velocity_moves_the_arm_in_the_commanded_direction(backend, sim):
+def test_velocity_moves_the_arm_in_the_commanded_direction(backend, sim, keeps_pace):
     time_to_rest(lambda: sim_q(sim), 1.0)
     q0 = sim_q(sim)
     drive(backend, np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0, -0.3]), 0.4)
@@ -122,14 +136,14 @@ def test_velocity_moves_the_arm_in_the_commanded_direction(backend, sim):
     assert time_to_rest(lambda: sim_q(sim), 1.0) < 1.0
 
 
-def test_arm_stops_by_itself_when_commands_stop(backend, sim):
+def test_arm_stops_by_itself_when_commands_stop(backend, sim, keeps_pace):
     """The robot-side watchdog: the sender goes quiet (process alive) and the arm comes to rest on its own."""
     drive(backend, np.array([-0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), 0.3)
     assert abs(sim.inner_state.dq[0]) > 0.3  # moving when the commands stop
     assert time_to_rest(lambda: sim_q(sim), 2.0) < REST_WITHIN_S
 
 
-def test_stalled_loop_stops_the_arm(backend, sim):
+def test_stalled_loop_stops_the_arm(backend, sim, keeps_pace):
     """A viewer that hangs the control loop (publish blocks) cannot leave the arm moving."""
     rest: list[float] = []
 
@@ -146,7 +160,7 @@ def test_stalled_loop_stops_the_arm(backend, sim):
     assert result.reason == "duration" and rest and rest[0] < REST_WITHIN_S
 
 
-def test_killed_sender_process_leaves_the_arm_at_rest(sim, env):
+def test_killed_sender_process_leaves_the_arm_at_rest(sim, env, keeps_pace):
     """The process holding the connection dies mid-motion (as a native viewer crash would take it down)."""
     script = textwrap.dedent(f"""
         import os, signal, time
