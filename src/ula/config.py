@@ -22,7 +22,7 @@ from ula.evaluate import EvalConfig, SelectConfig
 from ula.human import HumanConfig
 from ula.latent import LatentConfig
 from ula.pretrain import PretrainConfig, SACConfig
-from ula.settings import parse, settings
+from ula.settings import parse, plain, settings
 
 
 @settings
@@ -140,4 +140,4 @@ def _scene_defaults(config: RunConfig, env: str) -> RunConfig:
 
 def to_dict(config: Any) -> dict[str, Any]:
     """JSON-ready form of a config."""
-    return json.loads(json.dumps(dataclasses.asdict(config), default=str))
+    return plain(dataclasses.asdict(config))

@@ -38,6 +38,12 @@ Seed = Annotated[int, Field(ge=0, lt=2**31)]
 _CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+def plain(value: Any) -> Any:
+    """The JSON form of a config value (``dataclasses.asdict`` of a config, a dict of them): paths as strings,
+    tuples as lists, as a config file written and read back holds them."""
+    return json.loads(json.dumps(value, default=str))
+
+
 def settings(cls: type[T]) -> type[T]:
     """Make ``cls`` a frozen, validated dataclass of settings (see the module docstring)."""
     made = pydantic.dataclasses.dataclass(frozen=True, config=_CONFIG)(cls)

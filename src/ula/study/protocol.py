@@ -34,7 +34,7 @@ from typing import Any
 from ula import envs
 from ula.errors import ArtifactError, ConfigError
 from ula.files import write_json_atomic, write_text_atomic
-from ula.settings import settings
+from ula.settings import plain, settings
 from ula.study.analyze import LIKERT_COLUMNS
 from ula.study.design import (
     CONDITIONS,
@@ -98,7 +98,7 @@ class StudySession:
         """What ``design.json`` holds: every setting that shapes a trial (not the device or the viewer)."""
         design = {k: v for k, v in asdict(self.design).items() if k != "participants"}
         loop = {k: v for k, v in asdict(self.session.loop).items() if k not in ("duration_s", "max_steps")}
-        return _plain({"format": "ula-study", "env": envs.registry.task(self.env).name, "design": design,
+        return plain({"format": "ula-study", "env": envs.registry.task(self.env).name, "design": design,
                        "decoders": self.decoder_files(), "stick": asdict(self.session.stick),
                        "ee": asdict(self.session.ee), "loop": loop})
 
@@ -317,10 +317,3 @@ def _run(config: SessionConfig, step: Step, say: Callable[[str], None], device: 
     say(f"{step.kind} stopped ({result.reason}); it is run again when the session goes on")
     return False
 
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return str(value) if isinstance(value, Path) else value

@@ -29,7 +29,7 @@ from ula.errors import ArtifactError, ConfigError
 from ula.files import write_json_atomic
 from ula.human import HumanConfig
 from ula.latent import load_decoder
-from ula.settings import NonNegativeFloat, Seed, settings
+from ula.settings import NonNegativeFloat, Seed, plain, settings
 from ula.study.design import MAPPING_OF, StudyDesign, Trial, participant_id, schedule
 from ula.study.participants import (
     EndEffectorParticipant,
@@ -172,7 +172,7 @@ def run_study(study: SimulatedStudy, out: Path, progress: Callable[[str], None] 
     """Run every participant's trials in their counterbalanced order; returns the logs (finished ones are kept)."""
     out = Path(out)
     people = population(study.design.participants, study.seed)
-    record = {"format": "ula-simulated-study", "settings": _plain(asdict(study)),
+    record = {"format": "ula-simulated-study", "settings": plain(asdict(study)),
               "participants": [p.to_dict() for p in people]}
     if (out / "study.json").exists():
         try:
@@ -196,10 +196,3 @@ def run_study(study: SimulatedStudy, out: Path, progress: Callable[[str], None] 
         raise ArtifactError("the study has no trials")
     return logs
 
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return str(value) if isinstance(value, Path) else value
