@@ -43,6 +43,6 @@ def make(name: str | os.PathLike, **kwargs) -> gym.Env:
 
 
 __all__ = [
-    "CONTROL_HZ", "EPISODE_STEPS", "TASKS", "HouseholdCarryEnv", "HouseholdEnv", "OpeningEnv", "PandaTaskEnv", "PouringEnv", "PushingEnv", "ReachingEnv", "ScoopingEnv",
-    "StateLayout", "TaskInfo", "env_id", "make",
+    "CONTROL_HZ", "EPISODE_STEPS", "TASKS", "HouseholdCarryEnv", "HouseholdEnv", "OpeningEnv", "PandaTaskEnv",
+    "PouringEnv", "PushingEnv", "ReachingEnv", "ScoopingEnv", "StateLayout", "TaskInfo", "env_id", "make",
 ]

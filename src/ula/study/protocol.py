@@ -2,9 +2,10 @@
 
 A participant does, in their counterbalanced order (:func:`ula.study.design.schedule`), for each condition:
 instructions (what the stick and buttons do under it, and the task), practice (up to ``practice_s``, in the practice
-placement; quit ends it early; not repeated on a resume once done), the trials (each a real-time teleop session in the trial's placement, the same under
-both conditions; it ends ``completed`` when the task's goals are reached, by the experimenter's quit key, or after
-``trial_s``), then the questionnaire for that condition, asked on the terminal item by item.
+placement; quit ends it early; not repeated on a resume once done), the trials (each a real-time teleop session in
+the trial's placement, the same under both conditions; it ends ``completed`` when the task's goals are reached, by
+the experimenter's quit key, or after ``trial_s``), then the questionnaire for that condition, asked on the
+terminal item by item.
 
 Output, in the layout of the simulated study (:mod:`ula.study.simulate`) so ``ula study analyze`` reads both:
 
