@@ -211,7 +211,6 @@ def test_a_trial_ends_completed_at_its_goals_and_quit_ends_practice(tmp_path, mo
 
 
 def test_cli_session_with_a_gamepad_in_real_time(tmp_path, monkeypatch, capsys):
-    pytest.importorskip("pygame")
     from ula.teleop.virtual_joystick import VirtualGamepad
 
     per_condition = ["", ""] + ["5"] * N_ITEMS  # Enter before practice and the trial, then the questionnaire

@@ -28,7 +28,6 @@ from ula.envs import PandaTaskEnv
 from ula.errors import ArtifactError, ConfigError
 from ula.files import write_json_atomic
 from ula.human import HumanConfig
-from ula.latent import load_decoder
 from ula.settings import NonNegativeFloat, Seed, plain, settings
 from ula.study.design import MAPPING_OF, StudyDesign, Trial, participant_id, schedule
 from ula.study.participants import (
@@ -41,10 +40,10 @@ from ula.study.participants import (
 )
 from ula.teleop.backend import SimBackend
 from ula.teleop.devices import StickConfig
-from ula.teleop.ee_control import EEConfig, EndEffectorMapping
+from ula.teleop.ee_control import EEConfig
 from ula.teleop.loop import TeleopConfig, run_session
 from ula.teleop.mappings import LatentMapping
-from ula.teleop.session import SessionConfig, log_header
+from ula.teleop.session import SessionConfig, log_header, make_mapping
 from ula.teleop.session_log import SessionLog
 
 
@@ -143,13 +142,11 @@ def run_trial(study: SimulatedStudy, participant: Participant, index: int, trial
     placement = options["placement"]
     backend = SimBackend(env, options, seed=trial.placement_seed)
     seed = [study.seed, index, trial.order]
+    mapping = make_mapping(config, backend)
     device: SimulatedStick
-    if mode == "latent":
-        decoders = [load_decoder(p, env_id, env.layout) for p in config.decoders]
-        mapping: Any = LatentMapping(decoders, env_id, env.layout, names=[p.stem for p in config.decoders])
-        device = LatentParticipant(participant, env, goals, study.stick, seed, decoders[0], study.human)
+    if isinstance(mapping, LatentMapping):
+        device = LatentParticipant(participant, env, goals, study.stick, seed, mapping.decoders[0], study.human)
     else:
-        mapping = EndEffectorMapping(study.ee)
         device = EndEffectorParticipant(participant, env, goals, study.stick, seed, study.ee)
     header = log_header(config, env_id, mapping, device)
     header.update(participant_model=participant.to_dict(), goals=[list(g) for g in task.goals],
