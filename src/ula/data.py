@@ -70,6 +70,12 @@ class Dataset:
     def __len__(self) -> int:
         return len(self.actions)
 
+    def episode_slices(self) -> list[slice]:
+        """The pairs of each episode: slices of the runs of equal ``episode`` index, in order."""
+        starts = np.flatnonzero(np.r_[True, self.episode[1:] != self.episode[:-1]]) if len(self) else np.array([], int)
+        stops = np.r_[starts[1:], len(self)]
+        return [slice(int(a), int(b)) for a, b in zip(starts, stops)]
+
     def save(self, path: Path) -> Path:
         path = Path(path)
         with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
@@ -259,7 +265,7 @@ def coverage(dataset: Dataset, edges: np.ndarray, motion_eps: float = 1e-3) -> d
 def off_table_episodes(dataset: Dataset) -> dict[str, int]:
     """``episodes`` in the dataset and, where recorded, ``episodes_off_table``: those with an object off the table
     at their last pair."""
-    ends = np.flatnonzero(np.append(dataset.episode[1:] != dataset.episode[:-1], True))
+    ends = [s.stop - 1 for s in dataset.episode_slices()]
     out = {"episodes": len(ends)}
     if dataset.off_table is not None:
         out["episodes_off_table"] = int(np.sum(dataset.off_table[ends] > 0))

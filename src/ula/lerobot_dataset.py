@@ -113,13 +113,6 @@ def features(dataset: Dataset) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _episodes(episode: np.ndarray) -> list[slice]:
-    """Slices of the runs of equal episode index, in order."""
-    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
-    stops = np.r_[starts[1:], len(episode)]
-    return [slice(int(a), int(b)) for a, b in zip(starts, stops)]
-
-
 def export_dataset(dataset_path: Path, out_dir: Path) -> Path:
     """Write the ula dataset file ``dataset_path`` as a LeRobotDataset to ``out_dir/<stem>.lerobot`` (atomically:
     a folder of that name always holds a whole export; an existing one is replaced).
@@ -135,7 +128,7 @@ def export_dataset(dataset_path: Path, out_dir: Path) -> Path:
     lib = library()
     target = Path(out_dir) / f"{dataset_path.stem}{SUFFIX}"
     task = task_of(dataset)
-    episodes = _episodes(dataset.episode)
+    episodes = dataset.episode_slices()
     extra = dataset.ee_to_object
     with atomic_dir(target) as tmp, _quiet():
         out = lib.LeRobotDataset.create(repo_id=f"ula/{dataset_path.stem}", fps=int(envs.CONTROL_HZ),
