@@ -9,7 +9,9 @@ Contenders, trained one after another in this run on the same env and machine:
 - ``sbx x8``: sbx (SB3's JAX sibling) with the serial settings, 8 jit-compiled updates per call
   (``train_freq = gradient_steps = 8``), if ``sbx-rl`` is installed;
 - ``default (8 envs, UTD 1/8)`` and ``N envs, UTD 1/N``: the ``default`` preset's settings, N environments
-  stepped side by side and one update per N environment steps (``pretrain.n_envs``).
+  stepped side by side and one update per N environment steps (``pretrain.n_envs``);
+- ``default, batch B``: the ``default`` preset with minibatches of B instead of 256 (an update's cost on a CPU
+  falls with its batch).
 
 Every ``--check-every`` environment steps the clock stops and the current policy (mean actions) is rolled out
 for ``--check-pairs`` steps on the dataset rollouts' episode distribution; the behaviour exists once that
@@ -119,6 +121,9 @@ def contenders(env: str) -> dict[str, tuple[Callable, PretrainConfig]]:
     for n in (4, 8, 16):
         rows["default (8 envs, UTD 1/8)" if n == default.n_envs else f"{n} envs, UTD 1/{n}"] = (
             sb3_model, dataclasses.replace(default, n_envs=n))
+    for batch in (128, 64):
+        rows[f"default, batch {batch}"] = (
+            sb3_model, dataclasses.replace(default, sac=dataclasses.replace(default.sac, batch_size=batch)))
     return rows
 
 

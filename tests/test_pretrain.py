@@ -91,7 +91,7 @@ def test_resume_continues_instead_of_starting_over(pretrain_dir, tmp_path):
     saved.load_replay_buffer(out / "checkpoint" / "replay.pkl")
 
     run = Pretrainer(tiny(400), out)
-    model = run._resume()
+    model = run.resume()
     assert model is not None
     assert model.num_timesteps == 300 and model._n_updates == 200
     assert model.replay_buffer.size() == 300
@@ -176,7 +176,7 @@ def test_whole_checkpoint_written_aside_is_taken_up_after_a_kill(pretrain_dir, n
     shutil.copytree(newer_checkpoint, out / "checkpoint.next")
     if moved_aside:
         (out / "checkpoint").rename(out / "checkpoint.old")
-    model = Pretrainer(tiny(400), out)._resume()
+    model = Pretrainer(tiny(400), out).resume()
     assert model.num_timesteps == 400
     assert sorted(p.name for p in out.iterdir() if p.name.startswith("checkpoint")) == ["checkpoint"]
 
@@ -186,7 +186,7 @@ def test_half_written_checkpoint_is_discarded_and_the_previous_one_resumed(pretr
     half = out / "checkpoint.next"
     half.mkdir()
     (half / "model.zip").write_bytes(b"killed while writing")
-    model = Pretrainer(tiny(400), out)._resume()
+    model = Pretrainer(tiny(400), out).resume()
     assert model.num_timesteps == 300
     assert not half.exists()
 
@@ -194,7 +194,7 @@ def test_half_written_checkpoint_is_discarded_and_the_previous_one_resumed(pretr
 def test_resumed_run_keeps_n_step_returns(tmp_path, recwarn):
     config = tiny(150, checkpoint_every=150, sac=dataclasses.replace(SAC_TINY, n_steps=3))
     Pretrainer(config, tmp_path).run()
-    model = Pretrainer(config, tmp_path)._resume()
+    model = Pretrainer(config, tmp_path).resume()
     assert model.n_steps == 3
     assert model.replay_buffer.n_steps == 3 and model.replay_buffer.gamma == SAC_TINY.gamma
     assert not [w for w in recwarn if "n_steps" in str(w.message)]
@@ -204,7 +204,7 @@ def test_resumed_run_keeps_n_step_returns(tmp_path, recwarn):
 def test_fused_adam_is_used_by_a_fresh_and_a_resumed_run(tmp_path, fused):
     config = tiny(150, checkpoint_every=150, sac=dataclasses.replace(SAC_TINY, fused_adam=fused))
     Pretrainer(config, tmp_path).run()
-    resumed = Pretrainer(dataclasses.replace(config, total_steps=300), tmp_path)._resume()
+    resumed = Pretrainer(dataclasses.replace(config, total_steps=300), tmp_path).resume()
     for model in (Pretrainer(config, tmp_path / "fresh")._new_model(), resumed):
         for optimizer in (model.actor.optimizer, model.critic.optimizer):
             assert bool(optimizer.param_groups[0]["fused"]) is fused
@@ -213,7 +213,7 @@ def test_fused_adam_is_used_by_a_fresh_and_a_resumed_run(tmp_path, fused):
 
 def test_resumed_run_has_the_replay_capacity_of_a_fresh_run(pretrain_dir, tmp_path):
     out = copy_run(pretrain_dir, tmp_path)
-    resumed = Pretrainer(tiny(400), out)._resume()
+    resumed = Pretrainer(tiny(400), out).resume()
     fresh = Pretrainer(tiny(400), tmp_path / "fresh")._new_model()
     assert resumed.replay_buffer.buffer_size == fresh.replay_buffer.buffer_size
 
@@ -299,7 +299,7 @@ def test_vectorised_run_checkpoints_at_its_steps_and_refuses_another_env_count(t
     Pretrainer(config, tmp_path).run()
     snaps = sorted(p.name for p in (tmp_path / "snapshots").glob("policy_*.pt"))
     assert snaps == ["policy_00000080.pt", "policy_00000160.pt"]
-    model = Pretrainer(config, tmp_path)._resume()
+    model = Pretrainer(config, tmp_path).resume()
     assert model.num_timesteps == 160 and model.n_envs == 4
     assert saved_reward(tmp_path / "checkpoint").count == 160
     with pytest.raises(ArtifactError, match=r"other settings \(n_envs: 4 -> 1\)"):

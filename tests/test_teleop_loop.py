@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 import numpy as np
 import pytest
-
-pytest.importorskip("pygame")
 
 from ula import envs
 from ula.cli import main
@@ -261,4 +260,52 @@ def test_a_pad_sdl_knows_is_read_through_its_mapping_not_the_f310_indices():
         assert not dev.read().connected  # unplugged: the mapping path reports it as the index path does
     finally:
         pad.unplug()
+    other = VirtualGamepad()  # another pad plugged in: pygame may choke once on the first one's leftover events
+    try:
+        replugged = GamepadDevice()
+        replugged.connect()
+        reads = [replugged.read() for _ in range(3)]  # never raises: at worst a read that counts as disconnected
+        assert reads[-1].connected and not reads[-1].actions
+    finally:
+        other.unplug()
         VirtualGamepad().unplug()  # the F310 mapping back for the other tests' virtual pads
+
+
+class _ScriptedPad(GamepadDevice):
+    """The real gamepad device over the virtual pad, which a script works just before given reads."""
+
+    def __init__(self, script: dict[int, Callable[[], None]]) -> None:
+        super().__init__()
+        self.script, self.reads = script, 0
+
+    def read(self):
+        self.script.get(self.reads, lambda: None)()
+        self.reads += 1
+        return super().read()
+
+
+def test_household_session_toggles_two_latent_spaces_with_the_gamepad_in_the_browser_view(
+        pad, tmp_path, decoder_factory):
+    """`ula teleop household --decoder A --decoder B --viewer web`: RB switches between the two latent spaces,
+    A works the gripper, and the page is served frames."""
+    from ula.teleop.session import SessionConfig, teleop
+
+    space_a = decoder_factory(envs.make("household"), seed=1).save(tmp_path / "space_a.pt")
+    space_b = decoder_factory(envs.make("household-carry"), seed=2).save(tmp_path / "space_b.pt")
+    n = TeleopConfig().n_inner  # device reads per decision
+    # The stick starts released (the watchdog arms; a first read lost to pygame after the earlier tests' pads were
+    # unplugged costs one decision) and is pushed from decision 2 on; RB at decision 3, A at 5, RB again at 7.
+    script = {2 * n: lambda: pad.set_stick(0.0, 1.0), 3 * n: lambda: pad.press(PAD.button_toggle),
+              5 * n: lambda: pad.press(PAD.button_gripper), 7 * n: lambda: pad.press(PAD.button_toggle)}
+    config = SessionConfig(env="household", decoders=(space_a, space_b), viewer="web", log_dir=tmp_path,
+                           loop=TeleopConfig(realtime=False, max_steps=10))
+    said: list[str] = []
+    result = teleop(config, said.append, device=_ScriptedPad(script))
+    assert result.reason == "max_steps" and result.frames > 0
+    assert any("browser view at http://localhost:" in line for line in said)
+    header, steps, _ = read_log(result.log_path)
+    assert header["env_id"] == "ula/Household-v0" and header["modes"] == ["space_a", "space_b"]
+    assert [s["mode"] for s in steps] == ["space_a"] * 3 + ["space_b"] * 4 + ["space_a"] * 3
+    grips = [s["gripper"] for s in steps]
+    assert len(set(grips[:5])) == 1 and set(grips[5:]) == {"open" if grips[0] == "closed" else "closed"}
+    assert all(max(map(abs, s["qd_sent"])) > 0 for s in steps[2:])  # the stick drives the arm in both spaces

@@ -9,21 +9,16 @@ Layout of a pre-training directory::
       tb/                                                           TensorBoard logs
       policy.pt                                                     final policy
 
-A checkpoint holds everything the rest of the run depends on: SAC (networks, optimisers, counters), its replay
-buffer, the envs mid-episode (physics, time limits, the shared kNN buffer of the intrinsic reward) and every
-random generator (Python, numpy, torch, the action space). It is written between two SAC iterations, after
-the update that follows its step, so a run killed anywhere and resumed from it makes the same updates on the
-same data as one that was never stopped.
+A checkpoint (:mod:`ula.checkpoint`) holds everything the rest of the run depends on: SAC (networks, optimisers,
+counters), its replay buffer, the envs mid-episode (physics, time limits, the shared kNN buffer of the intrinsic
+reward) and every random generator (Python, numpy, torch, the action space). It is written between two SAC
+iterations, after the update that follows its step, so a run killed anywhere and resumed from it makes the same
+updates on the same data as one that was never stopped.
 """
 
 from __future__ import annotations
 
-import json
-import pickle
-import random
-import shutil
-import warnings
-from dataclasses import asdict, field
+from dataclasses import field
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -33,9 +28,9 @@ from pydantic import Field
 from tqdm import tqdm
 
 from ula import envs
+from ula.checkpoint import Checkpoint
 from ula.errors import ArtifactError, ConfigError
-from ula.files import atomic_path, write_text_atomic
-from ula.provenance import changed_settings
+from ula.files import atomic_path
 from ula.reward import IntrinsicReward, RewardConfig
 from ula.settings import NonNegative, Positive, PositiveFloat, Seed, settings
 
@@ -109,11 +104,6 @@ class PretrainConfig:
                               f"transition at a time), got n_envs = {self.n_envs}")
 
 
-RESUMABLE_CHANGES = ("total_steps", "progress", "torch_threads")
-"""Pre-training settings a resumed run may change: a longer budget continues the same run, and the other two do
-not touch what is learned."""
-
-
 class IntrinsicRewardWrapper(gym.Wrapper):
     """Replaces the (zero) task reward by the intrinsic reward; logs the terms in ``info``."""
 
@@ -176,7 +166,7 @@ class _Progress:
                 # The update that follows the checkpoint step is done: the state is the one to resume from.
                 if outer.pending:
                     outer.pending = False
-                    run.save_checkpoint(self.model)
+                    run.checkpoint.save(self.model, run.env)
 
             def _on_training_end(self) -> None:
                 if outer.bar is not None:
@@ -239,8 +229,7 @@ class Pretrainer:
     def __init__(self, config: PretrainConfig, out: Path) -> None:
         self.config = config
         self.out = Path(out)
-        self.ckpt = self.out / "checkpoint"
-        self.ckpt_next, self.ckpt_old = self.out / "checkpoint.next", self.out / "checkpoint.old"
+        self.checkpoint = Checkpoint(self.out, config)
         self.snapshots = self.out / "snapshots"
         self.env = make_training_vec_env(config)
         self.reward_fn: IntrinsicReward = self.env.get_attr("reward_fn", [0])[0]
@@ -281,94 +270,12 @@ class Pretrainer:
         with atomic_path(self.snapshots / f"policy_{int(model.num_timesteps):08d}.pt") as tmp:
             model.policy.save(tmp)
 
-    def save_checkpoint(self, model) -> None:
-        """Write the resumable state so that a kill at any moment leaves one whole checkpoint.
-
-        The files go to ``checkpoint.next/``, ``progress.json`` last; then :meth:`_settle` swaps that folder in
-        for ``checkpoint/``. Until the swap the previous checkpoint stays whole.
-        """
-        import torch
-
-        nxt = self.ckpt_next
-        shutil.rmtree(nxt, ignore_errors=True)  # a half-written one from a killed run
-        nxt.mkdir(parents=True)
-        steps = int(model.num_timesteps)
-        model.save(nxt / "model.zip")
-        model.save_replay_buffer(nxt / "replay.pkl")
-        state = {"envs": self.env.envs, "last_obs": model._last_obs, "last_original_obs": model._last_original_obs,
-                 "episode_num": model._episode_num,
-                 "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-                         "action_space": model.action_space.np_random.bit_generator.state}}
-        with atomic_path(nxt / "state.pkl") as tmp:
-            tmp.write_bytes(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
-        write_text_atomic(nxt / "progress.json",
-                          json.dumps({"steps": steps, "config": asdict(self.config)}, indent=2, default=str))
-        self._settle()
-
-    def _settle(self) -> None:
-        """Put the newest whole checkpoint in ``checkpoint/`` and remove the folders aside.
-
-        ``checkpoint.next/`` is whole once it holds ``progress.json`` (written last, atomically); only then is
-        ``checkpoint/`` moved aside to ``checkpoint.old/``, so a kill between the two renames still leaves the
-        whole new one to take up.
-        """
-        nxt, old = self.ckpt_next, self.ckpt_old
-        if (nxt / "progress.json").exists():
-            if self.ckpt.exists():
-                shutil.rmtree(old, ignore_errors=True)
-                self.ckpt.rename(old)
-            nxt.rename(self.ckpt)
-        for aside in (nxt, old):
-            shutil.rmtree(aside, ignore_errors=True)
-
-    def _resume(self):
-        import torch
-        from stable_baselines3 import SAC
-
-        self._settle()
-        progress = self.ckpt / "progress.json"
-        if not progress.exists():
-            return None
-        try:
-            saved = json.loads(progress.read_text())
-            made_with, steps = dict(saved["config"]), int(saved["steps"])
-        except Exception as exc:  # a damaged progress file
-            raise ArtifactError(f"checkpoint in {self.ckpt} is corrupt ({type(exc).__name__}: {exc}); delete the "
-                                "folder to start over") from exc
-        if made_with.get("env") != self.config.env:
-            raise ArtifactError(f"checkpoint in {self.ckpt} is for env '{made_with.get('env')}', not "
-                                f"'{self.config.env}'; use another --out")
-        changed = changed_settings(made_with, json.loads(json.dumps(asdict(self.config), default=str)),
-                                   ignore=RESUMABLE_CHANGES)
-        if changed:
-            raise ArtifactError(f"checkpoint in {self.ckpt} was made with other settings ({', '.join(changed)}); "
-                                "resuming would mix them in one run: use another --out, or the settings it was made "
-                                "with")
-        try:
-            with warnings.catch_warnings():
-                # The saved model names its n-step buffer class, so SB3 warns that ``n_steps`` is ignored; the
-                # buffer class and its kwargs (n_steps, gamma) come back from the file all the same.
-                warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored", category=UserWarning)
-                model = SAC.load(self.ckpt / "model.zip", env=self.env, device="cpu")
-            model.load_replay_buffer(self.ckpt / "replay.pkl")
-            state = pickle.loads((self.ckpt / "state.pkl").read_bytes())
-            self.env.envs[:] = state["envs"]
-            model._last_obs, model._last_original_obs = state["last_obs"], state["last_original_obs"]
-            model._episode_num = state["episode_num"]
+    def resume(self):
+        """The SAC model of the latest checkpoint, with the envs, the shared reward and every random generator as
+        they were (:class:`ula.checkpoint.Checkpoint`); None if there is no checkpoint."""
+        model = self.checkpoint.load(self.env)
+        if model is not None:
             self.reward_fn = self.env.get_attr("reward_fn", [0])[0]
-            rng = state["rng"]
-        except Exception as exc:  # SB3, pickle, numpy and json raise many types for a damaged checkpoint
-            raise ArtifactError(
-                f"checkpoint in {self.ckpt} is corrupt ({type(exc).__name__}: {exc}); delete the folder to start over"
-            ) from exc
-        if model.num_timesteps != steps:
-            raise ArtifactError(f"checkpoint in {self.ckpt} is corrupt (progress.json says {steps} steps, the model "
-                                f"{model.num_timesteps}); delete the folder to start over")
-        # Last, so that nothing done while loading draws from them.
-        random.setstate(rng["python"])
-        np.random.set_state(rng["numpy"])
-        torch.set_rng_state(rng["torch"])
-        model.action_space.np_random.bit_generator.state = rng["action_space"]
         return model
 
     def seed_replay(self, model, path: Path) -> int:
@@ -409,7 +316,7 @@ class Pretrainer:
 
         torch.set_num_threads(self.config.torch_threads)
         final = self.out / "policy.pt"
-        model = self._resume()
+        model = self.resume()
         if model is None:
             model = self._new_model()
             if self.config.seed_dataset is not None:
@@ -419,7 +326,7 @@ class Pretrainer:
             cb = _Progress(self)
             model.learn(remaining, callback=cb.callback, reset_num_timesteps=False, tb_log_name="sac")
             self.save_snapshot(model)  # the final policy, after its last update
-            self.save_checkpoint(model)
+            self.checkpoint.save(model, self.env)
             self.episode_objects = cb.episode_objects
         with atomic_path(final) as tmp:
             model.policy.save(tmp)

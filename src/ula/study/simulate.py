@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from ula import envs
-from ula.decoders import bundled
 from ula.envs import PandaTaskEnv
 from ula.errors import ArtifactError, ConfigError
 from ula.files import write_json_atomic
@@ -115,12 +114,8 @@ class SimulatedStudy:
         return trial_task(self.env)
 
     def decoder_files(self) -> tuple[Path, ...]:
-        if self.decoders:
-            return self.decoders
-        shipped = bundled(envs.env_id(self.env))
-        if shipped is None:
-            raise ConfigError(f"no decoder ships for {self.env}: give one with --decoder FILE")
-        return (shipped,)
+        """The decoders of the Ours condition: those given, or the one shipped for the task."""
+        return SessionConfig(decoders=self.decoders).decoder_files(envs.env_id(self.env))
 
 
 def trial_path(out: Path, trial: Trial) -> Path:

@@ -177,7 +177,14 @@ class GamepadDevice(InputDevice):
     def read(self) -> InputSample:
         pg = self._pg
         actions: list[Action] = []
-        for ev in pg.event.get():
+        try:
+            events = pg.event.get()
+        except (KeyError, SystemError):
+            # pygame fails on an event of a game controller it has already let go (seen once after one pad was
+            # unplugged and another plugged in). The batch is lost, so this read counts as a disconnection: the
+            # arm stops, and the watchdog waits for the stick to be released before it moves again.
+            return InputSample(t=time.monotonic(), u=np.zeros(2), raw=np.zeros(2), actions=(), connected=False)
+        for ev in events:
             if self._joy is not None and getattr(ev, "instance_id", None) != self._joy.get_instance_id():
                 continue
             if ev.type == pg.JOYDEVICEREMOVED and self._joy is not None:
@@ -243,7 +250,14 @@ class KeyboardDevice(InputDevice):
     def read(self) -> InputSample:
         pg = self._pg
         actions: list[Action] = []
-        for ev in pg.event.get():
+        try:
+            events = pg.event.get()
+        except (KeyError, SystemError):
+            # pygame fails on an event of a game controller it has already let go (seen once after one pad was
+            # unplugged and another plugged in). The batch is lost, so this read counts as a disconnection: the
+            # arm stops, and the watchdog waits for the stick to be released before it moves again.
+            return InputSample(t=time.monotonic(), u=np.zeros(2), raw=np.zeros(2), actions=(), connected=False)
+        for ev in events:
             if ev.type == pg.QUIT:
                 self._open = False
             elif ev.type == pg.WINDOWFOCUSLOST:

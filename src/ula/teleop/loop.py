@@ -24,7 +24,7 @@ from ula.envs import robot
 from ula.errors import ConfigError
 from ula.settings import Positive, PositiveFloat, settings
 from ula.teleop.backend import RobotBackend, RobotState
-from ula.teleop.devices import Action, InputDevice
+from ula.teleop.devices import Action, InputDevice, InputSample
 from ula.teleop.mappings import Mapping
 from ula.teleop.safety import SafetyConfig, SafetyLayer, Watchdog
 from ula.teleop.session_log import SessionLog
@@ -93,6 +93,100 @@ class SessionResult:
 TickHook = Callable[[int, int], None]
 
 
+class _Controls:
+    """What a session carries from step to step besides the schedule: the stop latch, the gripper, buttons read
+    between decisions, and the safety layer and watchdog every command passes.
+
+    Args:
+        backend: the robot the commands go to.
+        mapping: the stick's mapping (its mode toggles here).
+        config: loop settings (the safety layer's and the watchdog's limits).
+    """
+
+    def __init__(self, backend: RobotBackend, mapping: Mapping, config: TeleopConfig) -> None:
+        self.backend, self.mapping = backend, mapping
+        self.safety = SafetyLayer(config.safety, backend.limits)
+        self.watchdog = Watchdog(config.safety.watchdog_timeout_s)
+        self.gripper = backend.state().gripper_open
+        self.stopped = False
+        self.resting = False
+        self.pending: list[Action] = []
+
+    def collect(self, actions: tuple[Action, ...]) -> list[Action]:
+        """A decision's buttons: those held over from the inner steps since the last decision, then ``actions``."""
+        collected, self.pending = [*self.pending, *actions], []
+        return collected
+
+    def press(self, actions: list[Action]) -> bool:
+        """Carry out a decision's buttons; True if one of them was QUIT."""
+        quit_now = False
+        for action in actions:
+            if action is Action.QUIT:
+                quit_now = True
+            elif action is Action.STOP:
+                self.toggle_stop()
+            elif action is Action.TOGGLE:
+                self.mapping.toggle()
+            elif action is Action.GRIPPER:
+                self.gripper = not self.gripper
+                self.backend.set_gripper(self.gripper)
+            elif action is Action.RESET:
+                self.backend.reset()
+                self.backend.set_gripper(self.gripper)
+                self.safety.stop()
+                self.watchdog.disarm("reset: let go of the stick")
+        return quit_now
+
+    def press_between(self, actions: tuple[Action, ...]) -> None:
+        """Buttons read at an inner step: the stop acts at once, the others wait for the next decision."""
+        for action in actions:
+            if action is Action.STOP:
+                self.toggle_stop()
+            else:
+                self.pending.append(action)
+
+    def toggle_stop(self) -> None:
+        self.stopped = not self.stopped
+        self.watchdog.disarm("stop released: let go of the stick")
+
+    def decide(self, sample: InputSample, state: RobotState, dt: float
+               ) -> tuple[bool, np.ndarray, np.ndarray, tuple[str, ...]]:
+        """A decision's command: whether motion is allowed (watchdog, stop latch), the mapping's target joint
+        velocity, and the safety-filtered command with the limits that shaped it."""
+        allowed = self.watchdog.allows(sample, time.monotonic()) and not self.stopped
+        if not allowed:
+            return False, np.zeros(robot.N_JOINTS), self.safety.stop(), ("stop",)
+        qd_cmd = self.mapping.command(sample.u, state)
+        qd, limits = self.safety.filter(qd_cmd, state.q, state.ee, state.jac[:3], dt)
+        return True, qd_cmd, qd, tuple(limits)
+
+    def hold(self, qd_cmd: np.ndarray, allowed: bool, sample: InputSample, dt: float) -> tuple[bool, np.ndarray]:
+        """An inner step's command: the decision's target through the safety layer with the latest state, or a
+        stop once the stop latch, the watchdog or an earlier inner step forbids motion."""
+        if allowed and not self.stopped and self.watchdog.allows(sample, time.monotonic()):
+            st = self.backend.state()
+            qd, _ = self.safety.filter(qd_cmd, st.q, st.ee, st.jac[:3], dt)
+            return True, qd
+        return False, self.safety.stop()
+
+    def send(self, qd: np.ndarray, allowed: bool) -> None:
+        """Send a command; on the step motion becomes blocked, brake the arm to rest."""
+        if allowed:
+            self.backend.send(qd)
+            self.resting = False
+            return
+        if not self.resting:
+            self.backend.stop()
+        else:
+            self.backend.send(qd)
+        self.resting = True
+
+    def finish(self) -> None:
+        """Leave the arm at rest."""
+        self.safety.stop()
+        self.backend.stop()
+
+
 def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, viewer: Viewer | None = None,
                 config: TeleopConfig | None = None, log: SessionLog | None = None,
                 on_tick: TickHook | None = None, done: Callable[[RobotState], bool] | None = None) -> SessionResult:
@@ -117,12 +211,7 @@ def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, vi
     viewer = viewer or Viewer()
     period, n_inner = cfg.period, cfg.n_inner
     inner_dt = period / n_inner
-    safety = SafetyLayer(cfg.safety, backend.limits)
-    watchdog = Watchdog(cfg.safety.watchdog_timeout_s)
-    gripper = backend.state().gripper_open
-    stopped = False
-    resting = False
-    pending: list[Action] = []
+    controls = _Controls(backend, mapping, cfg)
     late: list[float] = []
     compute: list[float] = []
     overruns = 0
@@ -149,26 +238,8 @@ def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, vi
             if on_tick is not None:
                 on_tick(k, 0)
             sample = device.read()
-            actions = pending + list(sample.actions)
-            pending = []
-            quit_now = False
-            for action in actions:
-                if action is Action.QUIT:
-                    quit_now = True
-                elif action is Action.STOP:
-                    stopped = not stopped
-                    watchdog.disarm("stop released: let go of the stick")
-                elif action is Action.TOGGLE:
-                    mapping.toggle()
-                elif action is Action.GRIPPER:
-                    gripper = not gripper
-                    backend.set_gripper(gripper)
-                elif action is Action.RESET:
-                    backend.reset()
-                    backend.set_gripper(gripper)
-                    safety.stop()
-                    watchdog.disarm("reset: let go of the stick")
-            if quit_now:
+            actions = controls.collect(sample.actions)
+            if controls.press(actions):
                 reason = "quit"
                 break
             state = backend.state()
@@ -176,42 +247,28 @@ def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, vi
                 reason = "completed"
                 break
             c0 = time.perf_counter()
-            allowed = watchdog.allows(sample, time.monotonic()) and not stopped
             u_used = mapping.input_of(sample.u)
-            qd_cmd = mapping.command(sample.u, state) if allowed else np.zeros(robot.N_JOINTS)
-            if allowed:
-                qd, limits = safety.filter(qd_cmd, state.q, state.ee, state.jac[:3], inner_dt)
-            else:
-                qd, limits = safety.stop(), ("stop",)
+            allowed, qd_cmd, qd, limits = controls.decide(sample, state, inner_dt)
             spent = time.perf_counter() - c0
-            resting = _command(backend, qd, allowed, resting)
-            overlay = Overlay(mapping.kind, mapping.mode_name, tuple(float(x) for x in u_used), gripper,
-                              deadline - t0, stopped, "" if allowed or stopped else watchdog.reason)
+            controls.send(qd, allowed)
+            watchdog = "" if allowed or controls.stopped else controls.watchdog.reason
+            overlay = Overlay(mapping.kind, mapping.mode_name, tuple(float(x) for x in u_used), controls.gripper,
+                              deadline - t0, controls.stopped, watchdog)
             if log is not None:
                 log.step(k=k, t=deadline - t0 + lateness, sim_time=state.time, stick=sample.raw, u=u_used,
-                         mode=mapping.mode_name, toggles=[a.value for a in actions], gripper=_grip(gripper),
-                         stopped=stopped, watchdog="" if allowed or stopped else watchdog.reason, q=state.q,
-                         qd_cmd=qd_cmd, qd_sent=qd, limits=list(limits), ee=state.ee, obs=state.obs, late=lateness)
+                         mode=mapping.mode_name, toggles=[a.value for a in actions], gripper=_grip(controls.gripper),
+                         stopped=controls.stopped, watchdog=watchdog, q=state.q, qd_cmd=qd_cmd, qd_sent=qd,
+                         limits=list(limits), ee=state.ee, obs=state.obs, late=lateness)
             for j in range(n_inner):
                 if j > 0:
                     if on_tick is not None:
                         on_tick(k, j)
                     inner = device.read()
-                    for action in inner.actions:
-                        if action is Action.STOP:
-                            stopped = not stopped
-                            watchdog.disarm("stop released: let go of the stick")
-                        else:
-                            pending.append(action)
+                    controls.press_between(inner.actions)
                     c0 = time.perf_counter()
-                    if allowed and not stopped and watchdog.allows(inner, time.monotonic()):
-                        st = backend.state()
-                        qd, _ = safety.filter(qd_cmd, st.q, st.ee, st.jac[:3], inner_dt)
-                    else:
-                        allowed = False
-                        qd = safety.stop()
+                    allowed, qd = controls.hold(qd_cmd, allowed, inner, inner_dt)
                     spent += time.perf_counter() - c0
-                    resting = _command(backend, qd, allowed, resting)
+                    controls.send(qd, allowed)
                 backend.advance(inner_dt)
                 viewer.publish(overlay if j == 0 else _replace_time(overlay, deadline - t0 + j * inner_dt))
                 if cfg.realtime and j < n_inner - 1:
@@ -222,25 +279,12 @@ def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, vi
     except KeyboardInterrupt:
         reason = "interrupted"
     finally:
-        safety.stop()
-        backend.stop()
+        controls.finish()
         if log is not None:
             log.end(reason, time.monotonic() - t0)
     return SessionResult(reason=reason, steps=k, log_path=log.path if log is not None else None,
                          late=np.array(late), compute=np.array(compute), period=period, overruns=overruns,
                          frames=viewer.frames, dropped=viewer.dropped)
-
-
-def _command(backend: RobotBackend, qd: np.ndarray, allowed: bool, resting: bool) -> bool:
-    """Send a command; on the step motion becomes blocked, brake the arm to rest. Returns whether it rests."""
-    if allowed:
-        backend.send(qd)
-        return False
-    if not resting:
-        backend.stop()
-    else:
-        backend.send(qd)
-    return True
 
 
 def _wait_until(deadline: float) -> float:
