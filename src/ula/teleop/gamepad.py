@@ -112,6 +112,21 @@ CONTROLLER_ACTIONS = {"A": Action.GRIPPER, "B": Action.STOP, "RIGHTSHOULDER": Ac
 """What the named buttons of an SDL game controller do (the same as the F310's indices above)."""
 
 
+def _events(pg: Any) -> list[Any] | None:
+    """pygame's pending events, or None where pygame fails on an event of a game controller it has already let go
+    (seen once after one pad was unplugged and another plugged in; the batch is then lost)."""
+    try:
+        return pg.event.get()
+    except (KeyError, SystemError):
+        return None
+
+
+def _lost() -> InputSample:
+    """A read whose events were lost counts as a disconnection: the arm stops, and the watchdog waits for the
+    stick to be released before it moves again."""
+    return InputSample(t=time.monotonic(), u=np.zeros(2), raw=np.zeros(2), actions=(), connected=False)
+
+
 class GamepadDevice(InputDevice):
     """Any SDL joystick through pygame. Survives unplugging: it reports ``connected=False`` until a pad is back."""
 
@@ -177,13 +192,9 @@ class GamepadDevice(InputDevice):
     def read(self) -> InputSample:
         pg = self._pg
         actions: list[Action] = []
-        try:
-            events = pg.event.get()
-        except (KeyError, SystemError):
-            # pygame fails on an event of a game controller it has already let go (seen once after one pad was
-            # unplugged and another plugged in). The batch is lost, so this read counts as a disconnection: the
-            # arm stops, and the watchdog waits for the stick to be released before it moves again.
-            return InputSample(t=time.monotonic(), u=np.zeros(2), raw=np.zeros(2), actions=(), connected=False)
+        events = _events(pg)
+        if events is None:
+            return _lost()
         for ev in events:
             if self._joy is not None and getattr(ev, "instance_id", None) != self._joy.get_instance_id():
                 continue
@@ -250,13 +261,10 @@ class KeyboardDevice(InputDevice):
     def read(self) -> InputSample:
         pg = self._pg
         actions: list[Action] = []
-        try:
-            events = pg.event.get()
-        except (KeyError, SystemError):
-            # pygame fails on an event of a game controller it has already let go (seen once after one pad was
-            # unplugged and another plugged in). The batch is lost, so this read counts as a disconnection: the
-            # arm stops, and the watchdog waits for the stick to be released before it moves again.
-            return InputSample(t=time.monotonic(), u=np.zeros(2), raw=np.zeros(2), actions=(), connected=False)
+        events = _events(pg)
+        if events is None:
+            self._held.clear()  # its key releases may be among the lost events
+            return _lost()
         for ev in events:
             if ev.type == pg.QUIT:
                 self._open = False
