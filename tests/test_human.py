@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -223,6 +225,28 @@ def test_a_stalled_human_carries_out_a_two_stroke_plan_that_ends_where_it_predic
     assert abs(base.object_state()[0]) < start_error - DETOUR.detour_gain
     human.decide(SHUT)  # the plan is done: a fresh decision
     assert len(searches) > 2
+
+
+@pytest.mark.parametrize("release", [False, True])
+def test_a_human_who_sees_the_goal_reached_mid_plan_lets_go_only_with_detour_release(
+        opening_env, decoder_factory, make_human, monkeypatch, release):
+    options = {"q": robot.HOME_Q, "placement": {"x": 0.62, "y": 0.0, "yaw": 0.0}}
+    opening_env.reset(seed=0, options={**options, "opening": 0.1})
+    human = make_human(opening_env, decoder_factory(opening_env, seed=3, scale=3.0),
+                       dataclasses.replace(DETOUR, detour_release=release, robot_weight=0.0))  # J: the drawer alone
+    lookahead = human.lookahead
+    monkeypatch.setattr(human, "lookahead", lambda goal: np.zeros(len(human.candidates)))  # no held z helps
+    z, planned = human.decide(SHUT)
+    assert np.all(z != 0.0) and human._plan  # a two-stroke plan under way
+    monkeypatch.undo()
+    assert human.lookahead == lookahead
+    opening_env.reset(seed=0, options={**options, "opening": 0.0})  # the drawer is shut: the goal is reached
+    assert human.cost(opening_env.unwrapped.data, SHUT) < planned
+    nxt, _ = human.decide(SHUT)
+    if release:
+        assert np.all(nxt == 0.0) and not human._plan  # lets go, the plan given up
+    else:
+        assert np.array_equal(nxt, z) and human._plan  # carries on past the goal
 
 
 def test_a_fruitless_two_stroke_search_is_not_repeated_until_the_state_changes(opening_env, decoder_factory,

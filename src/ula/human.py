@@ -18,7 +18,8 @@ contains z = 0 (the released stick), with the simulator as the transition model 
   pair of the grid -- and, if the best one brings the object closer to the goal by more than ``detour_gain``,
   carries out both strokes before deciding afresh, as a person tries a two-move manoeuvre when no single push
   helps. A search that found nothing is not repeated until the state has changed. ``detour`` = 0 is the
-  greedy human alone.
+  greedy human alone. With ``detour_release`` it lets go of the stick mid-plan once releasing it would end no
+  worse than the plan (the goal reached on the way); without it, it carries every plan out.
 * Stopping: the human keeps the stick released (z = 0, which the decoder maps to zero velocity) unless some
   z lowers J by more than ``tolerance`` -- as a person lets go of the stick when no push helps. Once the
   stick is released and nothing moves, the human stays put (the same state gives the same choice).
@@ -68,6 +69,10 @@ class HumanConfig:
     multiple of ``replan_every``)."""
     detour_gain: PositiveFloat = 0.005
     """Least decrease of the object error (m, the state error's units) a two-stroke plan must bring."""
+    detour_release: bool = False
+    """Let go of the stick during a two-stroke plan as soon as releasing it (z = 0 held for ``horizon`` steps) ends
+    at a J no worse than the plan's, as a person stops a manoeuvre on seeing the goal reached; False follows every
+    plan to its end, even past the goal."""
     max_candidates: Annotated[int, Field(ge=3)] | None = None
     """Cap on the number of candidates grid^d per decision (None: no cap): the grid shrinks to the largest odd
     size within it, e.g. 25 keeps 11 values for a 1-D latent and 5 x 5 for a 2-D one. The look-ahead's cost is
@@ -206,6 +211,11 @@ class SimulatedHuman:
         self._plan = [(first[best // k], costs[best])] * strokes + [(self.strokes[best % k], costs[best])] * strokes
         return True
 
+    def _release_beats_plan(self, goal: np.ndarray) -> bool:
+        """Whether letting go now ends at a J no worse than the plan under way promises."""
+        release = np.repeat(self.candidates[:1, None, :], self.config.horizon, axis=1)  # candidates[0] is z = 0
+        return bool(self.simulate(goal, release)[0][0] <= self._plan[-1][1])
+
     def _next_planned(self) -> tuple[np.ndarray, float]:
         z, cost = self._plan.pop(0)
         return z, float(cost)
@@ -219,7 +229,9 @@ class SimulatedHuman:
         J the plan ends at).
         """
         if self._plan:
-            return self._next_planned()
+            if not (self.config.detour_release and self._release_beats_plan(goal)):
+                return self._next_planned()
+            self._plan = []
         obs = self.env.observation()
         rest = self._rest
         if (rest is not None and np.array_equal(goal, rest[1])
