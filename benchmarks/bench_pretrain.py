@@ -10,8 +10,8 @@ Contenders, trained one after another in this run on the same env and machine:
   (``train_freq = gradient_steps = 8``), if ``sbx-rl`` is installed;
 - ``default (8 envs, UTD 1/8)`` and ``N envs, UTD 1/N``: the ``default`` preset's settings, N environments
   stepped side by side and one update per N environment steps (``pretrain.n_envs``);
-- ``default, batch B``: the ``default`` preset with minibatches of B instead of 256 (an update's cost on a CPU
-  falls with its batch).
+- ``default, batch B``: the ``default`` preset with minibatches of B instead of 256 (cheaper updates, if more of
+  them).
 
 Every ``--check-every`` environment steps the clock stops and the current policy (mean actions) is rolled out
 for ``--check-pairs`` steps on the dataset rollouts' episode distribution; the behaviour exists once that
