@@ -210,10 +210,13 @@ class HouseholdCarryEnv(HouseholdEnv):
 
     The entropy term uses the cup's base and mouth (cup_x .. mouth_dz, 6 entries in m: where the cup is and which
     way it points, in metres, as Pouring's lip height is); the state error the mouth relative to the bowl's rim.
-    There is no reach term (the hand holds the cup). Decoders made here drive ``ula/Household-v0`` too (same state
-    layout; the registry's ``drives``).
+    The reach term is the hand's distance to the nearer of the bowl and the bin, the two places the held cup is
+    for: without it every sweep of the hand is novelty and the rollouts carry the cup anywhere but there (as
+    Pouring's did at reach weight 1). Decoders made here drive ``ula/Household-v0`` too (same state layout; the
+    registry's ``drives``).
     """
 
+    contact_sites = ("bowl", "bin")
     entropy_names = ("cup_x", "cup_y", "cup_z", "mouth_dx", "mouth_dy", "mouth_dz")
     error_names = ("mouth_dx", "mouth_dy", "mouth_dz")
     task = TASKS["household-carry"]

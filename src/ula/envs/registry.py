@@ -108,7 +108,7 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
     TaskInfo("household-carry", "ula/HouseholdCarry-v0", "ula.envs.household:HouseholdCarryEnv", latent_dim=2,
              unit="m", error="cup mouth relative to the bowl's rim", goals=((0.0, 0.0, 0.05),),
              coverage_edges=_edges(np.linspace(-0.40, 0.40, 9)),  # the mouth's x offset from the bowl, 10 cm bins
-             reach_weight=0.0, drives="ula/Household-v0"),
+             reach_weight=5.0, drives="ula/Household-v0"),
 )}
 """The built-in tasks, in the paper's order."""
 
