@@ -15,13 +15,16 @@ import shutil
 import warnings
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ula.errors import ArtifactError
 from ula.files import atomic_path, write_text_atomic
 from ula.provenance import changed_settings
+
+if TYPE_CHECKING:  # pretrain imports this module
+    from ula.pretrain import PretrainConfig
 
 RESUMABLE_CHANGES = ("total_steps", "progress", "torch_threads")
 """Pre-training settings a resumed run may change: a longer budget continues the same run, and the other two do
@@ -33,10 +36,10 @@ class Checkpoint:
 
     Args:
         out: the pre-training directory.
-        config: the run's settings (a ``PretrainConfig``); a checkpoint made with others is refused.
+        config: the run's settings; a checkpoint made with others is refused.
     """
 
-    def __init__(self, out: Path, config: Any) -> None:
+    def __init__(self, out: Path, config: PretrainConfig) -> None:
         self.folder = Path(out) / "checkpoint"
         self.next, self.old = Path(out) / "checkpoint.next", Path(out) / "checkpoint.old"
         self.config = config
