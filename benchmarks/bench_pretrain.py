@@ -4,16 +4,12 @@
 
 Contenders, trained one after another in this run on the same env and machine:
 
-- ``serial (previous default)``: the ``serial`` preset's pre-training (1 env, one update per step) with SB3's own
-  SAC class, as pre-training ran before the vectorised default: the anchor;
+- ``serial (previous default)``: the ``serial`` preset's pre-training (1 env, one update per step), the anchor;
 - ``SB3 defaults``: stable-baselines3's SAC with its own defaults (2x256 networks, lr 3e-4, gamma 0.99, ...);
 - ``sbx x8``: sbx (SB3's JAX sibling) with the serial settings, 8 jit-compiled updates per call
   (``train_freq = gradient_steps = 8``), if ``sbx-rl`` is installed;
 - ``default (8 envs, UTD 1/8)`` and ``N envs, UTD 1/N``: the ``default`` preset's settings, N environments
-  stepped side by side and one update per N environment steps (``pretrain.n_envs``), trained as ``ula`` trains
-  (:class:`ula.sac.LeanSAC`);
-- ``default, SB3's update``: the same as the default with SB3's own ``SAC.train`` (the same numbers, so the same
-  env steps to the behaviour: what the lean update step alone saves);
+  stepped side by side and one update per N environment steps (``pretrain.n_envs``);
 - ``default, batch B``: the ``default`` preset with minibatches of B instead of 256 (cheaper updates, if more of
   them).
 
@@ -35,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from ula import data, seeds
@@ -91,14 +86,8 @@ class BehaviourClock(BaseCallback):
         return self.trained_s < self.budget_s
 
 
-def ula_model(config: PretrainConfig, tmp: Path):
-    """The model ``ula pretrain`` trains (:class:`ula.sac.LeanSAC`)."""
-    return Pretrainer(config, tmp)._new_model()
-
-
 def sb3_model(config: PretrainConfig, tmp: Path):
-    """The same settings in stable-baselines3's own SAC class."""
-    return Pretrainer(config, tmp)._new_model(SAC)
+    return Pretrainer(config, tmp)._new_model()
 
 
 def sbx_model(config: PretrainConfig, tmp: Path, k: int = 8):
@@ -131,11 +120,10 @@ def contenders(env: str) -> dict[str, tuple[Callable, PretrainConfig]]:
         print("sbx-rl is not installed: its row is left out (pip install sbx-rl)")
     for n in (4, 8, 16):
         rows["default (8 envs, UTD 1/8)" if n == default.n_envs else f"{n} envs, UTD 1/{n}"] = (
-            ula_model, dataclasses.replace(default, n_envs=n))
-    rows["default, SB3's update"] = (sb3_model, default)
+            sb3_model, dataclasses.replace(default, n_envs=n))
     for batch in (128, 64):
         rows[f"default, batch {batch}"] = (
-            ula_model, dataclasses.replace(default, sac=dataclasses.replace(default.sac, batch_size=batch)))
+            sb3_model, dataclasses.replace(default, sac=dataclasses.replace(default.sac, batch_size=batch)))
     return rows
 
 

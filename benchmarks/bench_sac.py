@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from ula.config import load_preset
@@ -74,10 +73,9 @@ class SideBySideClock(BaseCallback):
         return self.learning_since is None or self.last - self.learning_since < self.budget_s
 
 
-def measure(config, learning_starts: int, learned_steps: int, budget_s: float, algorithm=None
-            ) -> dict[str, np.ndarray]:
+def measure(config, learning_starts: int, learned_steps: int, budget_s: float) -> dict[str, np.ndarray]:
     with tempfile.TemporaryDirectory() as tmp:
-        model = Pretrainer(config, Path(tmp))._new_model(algorithm)
+        model = Pretrainer(config, Path(tmp))._new_model()
         clock = SideBySideClock(config, budget_s)
         model.learn(learning_starts + learned_steps, callback=clock)
     sac = np.array(clock.sac)
@@ -102,10 +100,8 @@ def main() -> None:
     rows = []
     for threads in sorted({1, ula_threads, default_threads}):
         torch.set_num_threads(threads)
-        # The default preset's SAC (ula's lean update step and SB3's own), the same with the other Adam
-        # implementation, and the quick preset's.
-        for preset, flip_adam, algorithm in (("default", False, None), ("default", False, SAC),
-                                             ("default", True, None), ("quick", False, None)):
+        # The default preset's SAC, the same with the other Adam implementation, and the quick preset's.
+        for preset, flip_adam in (("default", False), ("default", True), ("quick", False)):
             cfg = load_preset(preset, "opening", 0).pretrain
             sac = dataclasses.replace(cfg.sac, learning_starts=args.learning_starts,
                                       fused_adam=cfg.sac.fused_adam != flip_adam)
@@ -113,31 +109,28 @@ def main() -> None:
             # per 8 env steps; bench_pretrain.py times that setup).
             cfg = dataclasses.replace(cfg, progress=False, total_steps=args.learning_starts + args.learned_steps,
                                       sac=sac, n_envs=1, checkpoint_every=10**9)
-            rows.append((preset, threads, cfg.sac, "SB3" if algorithm else "lean",
-                         measure(cfg, args.learning_starts, args.learned_steps, args.budget, algorithm)))
+            rows.append((preset, threads, cfg.sac,
+                         measure(cfg, args.learning_starts, args.learned_steps, args.budget)))
     torch.set_num_threads(default_threads)
     wall = time.time() - start
 
     print(f"SAC (stable-baselines3) on the Opening pre-training env; {args.learning_starts} random + up to "
           f"{args.learned_steps} learned steps (or {args.budget:.0f} s) per row; torch threads: "
           f"ula pre-training {ula_threads}, torch's default here {default_threads}; {wall:.1f} s")
-    print(f"{'preset':8s} {'threads':>7s} {'nets':>9s} {'batch':>5s} {'Adam':>5s} {'update':>6s} | {'env alone /s':>12s} "
-          f"{'SAC random /s':>13s} "
+    print(f"{'preset':8s} {'threads':>7s} {'nets':>9s} {'batch':>5s} {'Adam':>5s} | {'env alone /s':>12s} {'SAC random /s':>13s} "
           f"{'SAC learning /s':>15s} {'(mean)':>7s} {'n':>4s} | {'SAC/env':>7s} {'env share':>9s}")
-    for preset, threads, sac, update, t in rows:
+    for preset, threads, sac, t in rows:
         env_rate = 1.0 / np.median(t["env_only"])
         random_rate = 1.0 / np.median(t["random"])
         learn_rate = 1.0 / np.median(t["learning"])
         learn_mean = 1.0 / np.mean(t["learning"])
         nets = "x".join(str(h) for h in sac.hidden)
         adam = "fused" if sac.fused_adam else "plain"
-        print(f"{preset:8s} {threads:7d} {nets:>9s} {sac.batch_size:5d} {adam:>5s} {update:>6s} | {env_rate:12,.0f} "
-              f"{random_rate:13,.0f} "
+        print(f"{preset:8s} {threads:7d} {nets:>9s} {sac.batch_size:5d} {adam:>5s} | {env_rate:12,.0f} {random_rate:13,.0f} "
               f"{learn_rate:15,.1f} {learn_mean:7,.1f} {len(t['learning']):4d} | {env_rate / learn_rate:6.1f}x "
               f"{learn_rate / env_rate:9.1%}")
     print("rates from median step times; (mean): learning-phase rate from the mean step time, stalls included;")
-    print("Adam: fused = torch's fused CPU kernel (sac.fused_adam), plain = its default per-tensor loop. update: lean =")
-    print("ula.sac.LeanSAC (what ula trains), SB3 = stable-baselines3's own SAC.train (the same numbers).")
+    print("Adam: fused = torch's fused CPU kernel (sac.fused_adam), plain = its default per-tensor loop.")
     print("n: learning steps timed. SAC/env: times slower than the env alone; env share: part of a learning-phase")
     print("step spent in the env.")
 

@@ -86,8 +86,7 @@ class Checkpoint:
         restored; None if there is no checkpoint. Raises :class:`ArtifactError` for one that is damaged or was
         made with other settings (those in :data:`RESUMABLE_CHANGES` aside)."""
         import torch
-
-        from ula.sac import LeanSAC
+        from stable_baselines3 import SAC
 
         self.settle()
         progress = self.folder / "progress.json"
@@ -112,7 +111,7 @@ class Checkpoint:
                 # The saved model names its n-step buffer class, so SB3 warns that ``n_steps`` is ignored; the
                 # buffer class and its kwargs (n_steps, gamma) come back from the file all the same.
                 warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored", category=UserWarning)
-                model = LeanSAC.load(self.folder / "model.zip", env=vec_env, device="cpu")
+                model = SAC.load(self.folder / "model.zip", env=vec_env, device="cpu")
             model.load_replay_buffer(self.folder / "replay.pkl")
             state = pickle.loads((self.folder / "state.pkl").read_bytes())
             vec_env.envs[:] = state["envs"]

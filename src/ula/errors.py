@@ -15,10 +15,6 @@ class ArtifactError(UlaError):
     """A checkpoint, dataset or decoder file is missing, corrupt or made for something else."""
 
 
-class TrainingError(UlaError):
-    """Training went wrong on its own (a diverged SAC); its last checkpoint is kept."""
-
-
 class EnvironmentSpecError(UlaError):
     """An environment name or scene description is unknown or malformed."""
 

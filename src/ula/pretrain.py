@@ -235,10 +235,8 @@ class Pretrainer:
         self.reward_fn: IntrinsicReward = self.env.get_attr("reward_fn", [0])[0]
         self.layout = self.env.envs[0].unwrapped.layout
 
-    def _new_model(self, algorithm=None):
-        """A fresh SAC model for this run: :class:`ula.sac.LeanSAC` unless ``algorithm`` names another SB3 SAC
-        class (the benchmark's anchors use SB3's own)."""
-        from ula.sac import LeanSAC
+    def _new_model(self):
+        from stable_baselines3 import SAC
 
         cfg = self.config.sac
         ent_coef: Any = cfg.ent_coef
@@ -246,7 +244,7 @@ class Pretrainer:
             ent_coef = float(ent_coef)
         except ValueError:
             pass
-        return (algorithm or LeanSAC)(
+        return SAC(
             "MlpPolicy",
             self.env,
             learning_rate=cfg.learning_rate,
