@@ -11,8 +11,9 @@ import pytest
 from helpers import assert_one_line_error
 
 from ula import envs, onnx_decoder
+from ula.decoders import load as load_decoder
 from ula.errors import ArtifactError, ConfigError
-from ula.latent import Decoder, load_decoder
+from ula.latent import Decoder
 from ula.onnx_decoder import OnnxDecoder
 
 

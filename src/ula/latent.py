@@ -190,16 +190,6 @@ class Decoder(DecoderFile):
         return decoder
 
 
-def load_decoder(path: Path, env_id: str | None = None, layout: StateLayout | None = None) -> DecoderFile:
-    """Load a decoder file of either form: ``.onnx`` (exported, run by onnxruntime) or ula's own ``.pt``; with
-    ``env_id`` (and ``layout``) given, refuse one made for another environment."""
-    if Path(path).suffix == ".onnx":
-        from ula.onnx_decoder import OnnxDecoder
-
-        return OnnxDecoder.load(path, env_id, layout)
-    return Decoder.load(path, env_id, layout)
-
-
 class _DecoderNet(nn.Module):
     """phi(z, s) on normalised states; output in normalised action units."""
 

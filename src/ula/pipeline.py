@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ula import data, envs, latent, provenance, seeds
+from ula import data, decoders, envs, latent, provenance, seeds
 from ula.config import RunConfig, to_dict
 from ula.data import RolloutConfig
 from ula.envs import registry
@@ -190,7 +190,7 @@ def _train_one(config: RunConfig, method: str, seed: int, dataset_file: Path, pa
 def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, label: str = "eval", workers: int = 1,
                      progress: bool = True) -> dict[str, Any]:
     """Evaluate one decoder file with the simulated human (on ``workers`` processes)."""
-    decoder = latent.load_decoder(decoder_path, env_id=envs.env_id(env_name))
+    decoder = decoders.load(decoder_path, env_id=envs.env_id(env_name))
     return evaluate(env_name, decoder, config, label=label, workers=workers, progress=progress)
 
 

@@ -1,5 +1,6 @@
-"""Decoders that ship with ula, one per task of the paper's comparison, so ``ula teleop TASK`` drives the arm right
-after install (Household has none yet).
+"""Decoder files: loading either form (ula's ``.pt``, an exported ``.onnx``), and the decoders that ship with ula,
+one per task of the paper's comparison, so ``ula teleop TASK`` drives the arm right after install (Household has
+none yet).
 
 Each is the ``ours`` decoder of seed 0 of the ``default`` preset (``ula run TASK --seed 0``), copied from
 ``docs/results/default/TASK_s0/ours.pt``; how well each does is in that folder's README. User scenes have none.
@@ -10,7 +11,17 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from ula.envs import registry
+from ula.envs import StateLayout, registry
+from ula.latent import Decoder, DecoderFile
+from ula.onnx_decoder import OnnxDecoder
+
+
+def load(path: Path, env_id: str | None = None, layout: StateLayout | None = None) -> DecoderFile:
+    """Load a decoder file of either form: ``.onnx`` (exported, run by onnxruntime) or ula's own ``.pt``; with
+    ``env_id`` (and ``layout``) given, refuse one made for another environment."""
+    if Path(path).suffix == ".onnx":
+        return OnnxDecoder.load(path, env_id, layout)
+    return Decoder.load(path, env_id, layout)
 
 
 def bundled(env_id: str) -> Path | None:

@@ -7,7 +7,7 @@ import os
 import gymnasium as gym
 
 from ula.envs import registry, scene_env, scene_spec
-from ula.envs.base import CONTROL_HZ, PandaTaskEnv, StateLayout
+from ula.envs.base import CONTROL_HZ, EPISODE_STEPS, PandaTaskEnv, StateLayout
 from ula.envs.household import HouseholdCarryEnv, HouseholdEnv
 from ula.envs.opening import OpeningEnv
 from ula.envs.pouring import PouringEnv
@@ -15,8 +15,6 @@ from ula.envs.pushing import PushingEnv
 from ula.envs.reaching import ReachingEnv
 from ula.envs.registry import TASKS, TaskInfo
 from ula.envs.scooping import ScoopingEnv
-
-EPISODE_STEPS = 100  # 10 s at 10 Hz
 
 for _task in TASKS.values():
     if _task.env_id not in gym.registry:

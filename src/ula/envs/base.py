@@ -23,7 +23,8 @@ from ula.errors import RenderError
 
 CONTROL_HZ = 10
 """Decision rate of every task, Hz: one action is held for ``1 / CONTROL_HZ`` s."""
-
+EPISODE_STEPS = 100
+"""Control steps of an episode (10 s at 10 Hz): the time limit every task is registered with."""
 
 OFF_TABLE_DEPTH = 0.05
 """m below the table top (z = 0) at which a loose body counts as off the table."""

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from ula.envs import registry, robot
-from ula.envs.base import PandaTaskEnv
+from ula.envs.base import EPISODE_STEPS, PandaTaskEnv
 from ula.envs.scene_spec import AXES, FREE_KEYS, SceneSpec, read_fields, spec_error, spec_file
 from ula.files import write_text_atomic
 
@@ -140,8 +140,6 @@ def load_spec(path: str | os.PathLike) -> SceneSpec:
 def register(path: str | os.PathLike) -> str:
     """Register the scene at ``path`` with Gymnasium (if not yet) and return its id ``ula/Scene-<name>-v0``."""
     import gymnasium as gym
-
-    from ula.envs import EPISODE_STEPS
 
     spec = load_spec(path)
     if spec.env_id in gym.registry:

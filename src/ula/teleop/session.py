@@ -15,8 +15,8 @@ from pydantic import Field
 
 from ula import envs
 from ula.decoders import bundled
+from ula.decoders import load as load_decoder
 from ula.errors import ConfigError, ViewerError
-from ula.latent import load_decoder
 from ula.settings import PositiveFloat, Seed, settings
 from ula.study.design import StudyTag
 from ula.teleop.backend import RobotState, SimBackend
