@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ula.errors import ConfigError, UlaError
-from ula.reward import IntrinsicReward, RewardConfig, entropy_term, knn_distance, knn_distance_in_batch
+from ula.reward import IntrinsicReward, RewardConfig, distances, entropy_term, knn_distance, knn_distance_in_batch
 
 # 1-D buffer: distances from 0 are 1, 3, 2, 10.
 POINTS = np.array([[1.0], [3.0], [-2.0], [10.0]])
@@ -136,3 +136,15 @@ def test_reward_module_imports_no_environment():
     code = "import sys, ula.reward; bad = [m for m in sys.modules if m.startswith(('ula.envs', 'mujoco'))]; print(bad)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3, 4, 7, 8, 9])
+def test_distances_are_numpys_norm(dim):
+    """Bit for bit up to 7 coordinates (the built-in scenes but Household), to float precision beyond."""
+    rng = np.random.default_rng(dim)
+    query, points = rng.normal(size=(3, dim)), rng.normal(size=(2_000, dim))
+    reference = np.linalg.norm(query[:, None, :] - points[None, :, :], axis=-1)
+    if dim <= 7:
+        assert np.array_equal(distances(query, points), reference)
+    else:
+        np.testing.assert_allclose(distances(query, points), reference, rtol=1e-14)

@@ -50,6 +50,21 @@ class RewardConfig:
             raise ConfigError(f"reward.buffer_size must be >= reward.k, got {self.buffer_size}")
 
 
+def distances(query: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(B, N) Euclidean distances from each of the (B, D) queries to each of the (N, D) points.
+
+    The squares are summed one coordinate at a time over all pairs, not pair by pair over the coordinates as
+    ``np.linalg.norm(q[:, None] - p[None], axis=-1)`` does: an object state has few coordinates, and numpy's
+    reduction over a short axis costs a loop per pair. Up to 7 coordinates the numbers are the same, bit for bit
+    (numpy adds up to 7 terms in order; from 8 on it sums pairwise, so there the last bits may differ).
+    """
+    squares = np.zeros((len(query), len(points)))
+    for j in range(points.shape[1]):
+        diff = query[:, j, None] - points[None, :, j]
+        squares += diff * diff
+    return np.sqrt(squares)
+
+
 def knn_distance(query: np.ndarray, points: np.ndarray, k: int, mode: str = "kth") -> np.ndarray:
     """Distance from each query to its k nearest points.
 
@@ -66,7 +81,7 @@ def knn_distance(query: np.ndarray, points: np.ndarray, k: int, mode: str = "kth
     query = np.atleast_2d(query)
     if len(points) == 0:
         return np.zeros(len(query))
-    dist = np.linalg.norm(query[:, None, :] - points[None, :, :], axis=-1)
+    dist = distances(query, points)
     kk = min(k, dist.shape[1])
     nearest = np.partition(dist, kk - 1, axis=1)[:, :kk]
     if mode == "kth":
@@ -85,7 +100,7 @@ def knn_distance_in_batch(points: np.ndarray, k: int, mode: str = "kth") -> np.n
     Returns:
         (N,) distances.
     """
-    dist = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
+    dist = distances(points, points)
     np.fill_diagonal(dist, np.inf)
     kk = min(k, len(points) - 1)
     nearest = np.partition(dist, kk - 1, axis=1)[:, :kk]
