@@ -10,7 +10,10 @@ machine hit all of them alike; the figures are medians of per-call times and the
 * env.step: ``OpeningEnv.step`` (guard, stepping, observation, info), unwrapped and inside ``gym.make``'s
   wrappers (time limit, order enforcing).
 * reward: ``IntrinsicReward`` (kNN over a full FIFO of object states; 10k is the default size) alone, and the
-  pre-training env (``IntrinsicRewardWrapper`` around the env, default reward settings) per step.
+  pre-training env (``IntrinsicRewardWrapper`` around the env, default reward settings) per step;
+* the kNN search alone for Reaching's 3-D and Household's 9-D object states, with ula's distances
+  (``ula.reward.distances``, squares summed one coordinate at a time) and with numpy's norm over each pair (as
+  before), side by side.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 from timing import interleaved
 
 from ula import envs
+from ula import reward as reward_module
 from ula.pretrain import PretrainConfig, make_training_env
 from ula.reward import IntrinsicReward, RewardConfig
 
@@ -83,6 +87,29 @@ def reward_caller(buffer_size: int, rng: np.random.Generator) -> Callable[[], No
     return call
 
 
+def norm_distances(query: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The kNN distances as ula computed them before ``ula.reward.distances``: numpy's norm over each pair."""
+    return np.linalg.norm(query[:, None, :] - points[None, :, :], axis=-1)
+
+
+def knn_caller(dim: int, rng: np.random.Generator, formula=None) -> Callable[[], None]:
+    """One kNN query of a ``dim``-D object state against a full 10k buffer, with ``formula`` for the distances
+    (default: ula's own)."""
+    points, queries = rng.uniform(0.0, 0.25, (10_000, dim)), rng.uniform(0.0, 0.25, (4096, 1, dim))
+    state = {"i": 0}
+
+    def call() -> None:
+        own = reward_module.distances
+        reward_module.distances = formula or own
+        try:
+            reward_module.knn_distance(queries[state["i"] % len(queries)], points, 5)
+        finally:
+            reward_module.distances = own
+        state["i"] += 1
+
+    return call
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=30, help="blocks per contender")
@@ -103,6 +130,10 @@ def main() -> None:
         "pre-training env.step (10k buffer)": stepper(training, rng, horizon=100),
         "IntrinsicReward, 1k-state buffer": reward_caller(1_000, rng),
         "IntrinsicReward, 10k-state buffer": reward_caller(10_000, rng),
+        "kNN 10k x 3-D (Reaching), ula": knn_caller(3, rng),
+        "kNN 10k x 3-D, np.linalg.norm": knn_caller(3, rng, norm_distances),
+        "kNN 10k x 9-D (Household), ula": knn_caller(9, rng),
+        "kNN 10k x 9-D, np.linalg.norm": knn_caller(9, rng, norm_distances),
     }
     for fn in contenders.values():  # warm up caches and lazy allocations
         for _ in range(20):
