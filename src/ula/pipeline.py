@@ -228,8 +228,8 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
     """Pre-train, roll out, train and evaluate 'ours' and the random-policy ablation; writes results.json.
 
     The ablation needs no pre-training, so it runs in a second process beside it (pre-training keeps one core
-    busy with one torch thread); once it is done, ours is evaluated on every core. ``timings_s["total"]`` is the
-    wall time of the whole run.
+    busy with one torch thread); ours is then evaluated on every core, beside the ablation's evaluation if that is
+    still running. ``timings_s["total"]`` is the wall time of the whole run.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -243,10 +243,12 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
         _log(f"random-policy ablation: beside pre-training, log {out / 'ablation.log'}")
         _timed(timings, "pretrain", pretrain, config, out)
         _method_stages(config, out, "ours", timings)
-        random_result, ablation_timings = ablation.get()
-        pool.close()  # the worker exits on its own and cleans up after itself
+        # Ours goes on every core even if the ablation's evaluation is still running (Pushing's 2-D human makes
+        # that the longest stage of a run): no core waits while either has episodes left.
         ours = _timed(timings, "eval_ours", evaluate_decoder, env_name, out / "decoders" / "ours.pt", config.eval,
                       label="eval ours", workers=available_cores())
+        random_result, ablation_timings = ablation.get()
+        pool.close()  # the worker exits on its own and cleans up after itself
         methods = {"ours": ours, "random": random_result}
     except BaseException:
         pool.terminate()  # an error or Ctrl-C in this process stops the ablation too; its outputs are atomic
