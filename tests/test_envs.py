@@ -192,6 +192,24 @@ def test_guard_velocity_stops_at_a_limit_and_rejects_bad_input():
     np.testing.assert_array_equal(robot.guard_velocity(np.ones(3), robot.HOME_Q, dt), np.zeros(7))
 
 
+def test_guard_velocities_guards_each_row_alone():
+    """The look-ahead's batched guard gives, row by row, what the guard of one command gives; a bad row stops
+    only itself."""
+    rng = np.random.default_rng(1)
+    qd = rng.normal(0.0, 3.0, (300, 7))
+    q = rng.uniform(robot.Q_MIN - 0.1, robot.Q_MAX + 0.1, (300, 7))
+    qd[rng.uniform(size=qd.shape) < 0.01] = np.nan
+    qd[rng.uniform(size=qd.shape) < 0.01] = -np.inf
+    q[rng.uniform(size=q.shape) < 0.01] = np.inf
+    qd_max = robot.QD_MAX * 0.5
+    batch = robot.guard_velocities(qd, q, 0.1, qd_max)
+    rows = np.array([robot.guard_velocity(a, x, 0.1, qd_max) for a, x in zip(qd, q)])
+    np.testing.assert_array_equal(batch, rows)
+    bad = ~(np.isfinite(qd).all(1) & np.isfinite(q).all(1))
+    assert 0 < bad.sum() < len(bad) and np.all(batch[bad] == 0.0) and np.any(batch[~bad] != 0.0)
+    np.testing.assert_array_equal(robot.guard_velocities(np.ones((2, 3)), q[:2], 0.1), np.zeros((2, 7)))
+
+
 @pytest.mark.parametrize("joint", [0, 6])  # joints whose full sweep from home hits nothing
 @pytest.mark.parametrize("direction", [1.0, -1.0])
 def test_full_speed_command_stops_at_the_position_limit(opening_env, joint, direction):

@@ -227,7 +227,8 @@ class PandaTaskEnv(gym.Env):
         The servo set-point follows :meth:`ula.envs.robot.Servo.setpoint`: no wind-up against contacts, and a
         command turning zero stops the arm where it is.
         """
-        qd = np.array([robot.guard_velocity(a, qi, self.control_dt, self.qd_limit) for a, qi in zip(actions, q)])
+        qd = robot.guard_velocities(np.asarray(actions, dtype=np.float64).reshape(len(q), -1), q, self.control_dt,
+                                    self.qd_limit)
         return qd, self.servo.setpoint(setpoints, q, qd, previous)
 
     def apply_command(self, action: np.ndarray) -> np.ndarray:

@@ -117,7 +117,7 @@ def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray 
     range, to the room left before the position limit.
 
     Args:
-        qd: (7,) commanded joint velocities, rad/s.
+        qd: (7,) commanded joint velocities, rad/s (any other number of entries is a stop).
         q: (7,) current joint positions, rad.
         dt: control period the command is held for, s.
         qd_max: (7,) velocity limits to clip to, rad/s (never above those of ``limits``).
@@ -126,14 +126,28 @@ def guard_velocity(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray 
     Returns:
         (7,) safe joint velocities, rad/s.
     """
-    qd = np.asarray(qd, dtype=np.float64).reshape(-1)
-    if qd.shape != (N_JOINTS,) or not np.all(np.isfinite(qd)) or not np.all(np.isfinite(q)):
-        return np.zeros(N_JOINTS)
+    return guard_velocities(np.asarray(qd, dtype=np.float64).reshape(1, -1), np.asarray(q)[None], dt, qd_max,
+                            limits)[0]
+
+
+def guard_velocities(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarray = QD_MAX,
+                     limits: JointLimits = PANDA) -> np.ndarray:
+    """:func:`guard_velocity` for n commands at once, row by row: (n, 7) commands and (n, 7) joint positions give
+    (n, 7) safe velocities (the simulated human's look-ahead guards a command per candidate). A row with a
+    non-finite entry, in its command or its joint positions, is a stop; commands not of 7 entries are all stops."""
+    q = np.asarray(q, dtype=np.float64)
+    qd = np.asarray(qd, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != N_JOINTS or qd.shape != q.shape:
+        return np.zeros((len(q), N_JOINTS))
+    bad = ~(np.all(np.isfinite(qd), axis=1) & np.all(np.isfinite(q), axis=1))
     limit = np.minimum(np.asarray(qd_max, dtype=np.float64), limits.qd_max)
-    qd = np.clip(qd, -limit, limit)
-    room_up = np.maximum(limits.q_max - q, 0.0) / dt
-    room_down = np.maximum(q - limits.q_min, 0.0) / dt
-    return np.clip(qd, -room_down, room_up)
+    with np.errstate(invalid="ignore"):  # rows with non-finite entries are zeroed below
+        out = np.clip(qd, -limit, limit)
+        room_up = np.maximum(limits.q_max - q, 0.0) / dt
+        room_down = np.maximum(q - limits.q_min, 0.0) / dt
+        out = np.clip(out, -room_down, room_up)
+    out[bad] = 0.0
+    return out
 
 
 @dataclass(frozen=True)
