@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.metadata
 import json
 import os
 import shutil
@@ -39,6 +40,9 @@ def test_quick_run_writes_results(quick_run):
         assert sum(results["coverage"][method]["counts"]) == results["coverage"][method]["pairs"] == 400
     assert set(results["timings_s"]) >= {"pretrain", "total"} | {
         f"{stage}_{m}" for stage in ("rollout", "train", "eval") for m in ("ours", "random")}
+    machine = results["machine"]  # what made it besides the settings: results differ between CPUs' kernels
+    assert machine["packages"]["torch"] == importlib.metadata.version("torch") and machine["cores"] == os.cpu_count()
+    assert machine["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability() and machine["cpu"]
 
 
 def test_quick_run_leaves_every_artifact(quick_run):
@@ -95,6 +99,11 @@ def test_a_stage_output_without_its_record_is_made_again(tmp_path):
     first = pipeline.rollout(config, tmp_path, "random")
     path = tmp_path / "datasets" / "random.h5"
     made_with = {"env": "opening", "method": "random", "rollout": run_config.to_dict(config.rollout)}
+    assert provenance.staleness(path, made_with) == []
+    stamp = json.loads(provenance.stamp_path(path).read_text())
+    assert stamp["made_on"] == provenance.machine()
+    stamp["made_on"]["cpu"] = "another CPU"  # the machine is recorded for reading, not a setting
+    provenance.stamp_path(path).write_text(json.dumps(stamp))
     assert provenance.staleness(path, made_with) == []
     provenance.stamp_path(path).unlink()  # as after a crash between the dataset and its stamp, or an older ula
     path.write_bytes(b"")  # and a file that would not even load

@@ -109,7 +109,7 @@ def _parser() -> argparse.ArgumentParser:
 def _dispatch(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from ula import envs, pipeline
+    from ula import envs, pipeline, provenance
     from ula.config import load_preset, to_dict
     from ula.files import write_json_atomic
     from ula.processes import available_cores
@@ -166,7 +166,7 @@ def _dispatch(args: argparse.Namespace) -> int:
                                            workers=args.workers or available_cores())
         path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
         write_json_atomic(path, {"decoder": str(args.decoder), "preset": preset, "eval": to_dict(ecfg),
-                                 **result})
+                                 "machine": provenance.machine(), **result})
         print(f"final error {result['mean_final_error'] * 100:.2f} +- {result['std_final_error'] * 100:.2f} cm, "
               f"closest {result['mean_closest_error'] * 100:.2f} cm over {result['n']} episodes -> {path}")
     return 0

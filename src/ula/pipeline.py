@@ -268,6 +268,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
         "selection": {m: json.loads(p.read_text()) for m in METHODS
                       if (p := out / "decoders" / f"selection_{m}.json").exists()},
         "timings_s": timings,
+        "machine": provenance.machine(),
     }
     write_json_atomic(out / "results.json", results)
     for method in METHODS:

@@ -5,12 +5,20 @@ the output was made from. A stage reuses an existing output only when its stamp 
 of this run; otherwise it says what changed and makes the output again. An output without a stamp (a crash
 between writing the output and its stamp, or a run directory of an older ula) is made again too, so a
 directory never silently serves a dataset or decoder made with other settings.
+
+Stamps and results also record the machine they were made on (:func:`machine`), for reading only: the same
+settings give bit-identical outputs on one machine, but float results of training differ between CPUs whose
+kernels differ (torch picks AVX2 or AVX-512 code at run time), so a result compared across days needs it.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import importlib.metadata
 import json
+import os
+import platform
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -48,6 +56,36 @@ def changed_settings(saved: dict[str, Any], now: dict[str, Any], prefix: str = "
     return changed
 
 
+PACKAGES = ("ula", "torch", "mujoco", "numpy", "stable-baselines3", "gymnasium")
+"""Packages whose versions :func:`machine` records: the ones whose arithmetic makes the outputs."""
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+@functools.cache
+def machine() -> dict[str, Any]:
+    """What made an output besides its settings: CPU model and cores, the SIMD level torch's kernels run at,
+    Python, the OS and the versions of :data:`PACKAGES`."""
+    import torch
+
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return {"cpu": _cpu_model(), "cores": os.cpu_count(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "python": platform.python_version(), "platform": platform.platform(), "packages": versions}
+
+
 def _record(settings: dict[str, Any], inputs: Sequence[Path]) -> dict[str, Any]:
     return {"settings": json.loads(json.dumps(settings, default=str)),
             "inputs": {Path(p).name: digest(p) for p in inputs}}
@@ -55,7 +93,7 @@ def _record(settings: dict[str, Any], inputs: Sequence[Path]) -> dict[str, Any]:
 
 def stamp(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> None:
     """Record that output ``path`` (already written) was made with ``settings`` from ``inputs``."""
-    write_json_atomic(stamp_path(path), _record(settings, inputs))
+    write_json_atomic(stamp_path(path), {**_record(settings, inputs), "made_on": machine()})
 
 
 def staleness(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> list[str]:

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ula import provenance
 from ula.errors import ConfigError
 from ula.experiments import cells, report
 from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, TaskGraph, default_jobs
@@ -81,7 +82,7 @@ def reproduce(config: cells.ReproduceConfig, out: Path, jobs: int | None = None,
     # The last computation of every task, kept across runs that find it cached.
     computed = {**before.get("computed", {}), **{k: records[k] for k, o in outcomes.items() if o.status == DONE}}
     history.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(start)), "wall_s": round(wall, 1),
-                    "jobs": jobs, "ray": ray, **count})
+                    "jobs": jobs, "ray": ray, **count, "machine": provenance.machine()})
     info = {"wall_s": wall, "jobs": jobs, **count, "errors": errors, "history": history}
     path = report.write(config, out, info)
     write_json_atomic(out / "run.json", {**info, "outcomes": records, "computed": computed})
