@@ -309,3 +309,14 @@ def test_household_session_toggles_two_latent_spaces_with_the_gamepad_in_the_bro
     grips = [s["gripper"] for s in steps]
     assert len(set(grips[:5])) == 1 and set(grips[5:]) == {"open" if grips[0] == "closed" else "closed"}
     assert all(max(map(abs, s["qd_sent"])) > 0 for s in steps[2:])  # the stick drives the arm in both spaces
+
+
+def test_latent_spaces_named_after_files_are_told_apart():
+    """Two runs' `ours.pt` (the household's two spaces) get the path parts that tell them apart in the overlay."""
+    from ula.teleop.session import decoder_names
+
+    assert decoder_names(["a/space_a.pt", "b/space_b.pt"]) == ["space_a", "space_b"]
+    assert decoder_names(["runs/household_s0/decoders/ours.pt", "runs/household_carry_s0/decoders/ours.pt"]) == [
+        "household_s0/decoders/ours", "household_carry_s0/decoders/ours"]
+    assert decoder_names(["x/ours.pt", "x/ours.pt"]) == ["x/ours (1)", "x/ours (2)"]
+    assert decoder_names(["ours.pt"]) == ["ours"]

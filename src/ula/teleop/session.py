@@ -6,7 +6,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, field, replace
 from pathlib import Path
 from typing import Annotated, Any
@@ -130,7 +130,21 @@ def make_mapping(config: SessionConfig, backend: SimBackend | FrankaBackend) -> 
         return EndEffectorMapping(config.ee)
     files = config.decoder_files(backend.env_id)
     decoders = [load_decoder(p, backend.env_id, backend.layout) for p in files]
-    return LatentMapping(decoders, backend.env_id, backend.layout, names=[Path(p).stem for p in files])
+    return LatentMapping(decoders, backend.env_id, backend.layout, names=decoder_names(files))
+
+
+def decoder_names(files: Sequence[Path | str]) -> list[str]:
+    """Labels of the latent spaces (overlay, session log): each file's stem, or, where stems repeat (two runs'
+    ``ours.pt``), as many trailing path parts as tell them apart; the same file twice is numbered."""
+    paths = [Path(f).with_suffix("") for f in files]
+    names = [p.name for p in paths]
+    depth = 1
+    while len(set(names)) < len(names) and depth < max(len(p.parts) for p in paths):
+        depth += 1
+        names = ["/".join(p.parts[-depth:]) for p in paths]
+    if len(set(names)) < len(names):
+        names = [f"{name} ({i + 1})" for i, name in enumerate(names)]
+    return names
 
 
 def make_viewer(kind: str, fps: float = 30.0, port: int = 0) -> Viewer:
