@@ -126,33 +126,6 @@ def test_decision_is_the_argmin_over_the_grid(opening_env, decoder_factory, make
     assert np.ptp(costs) > cfg.tolerance  # the decoder moves the arm, so the choice is not trivial
 
 
-def test_refinement_looks_around_the_best_at_halving_spacings(opening_env, decoder_factory, make_human, monkeypatch):
-    """A 2-D latent capped at 25 candidates: the 5 x 5 grid, then the 8 neighbours of the best at spacing 0.25,
-    then of the best so far at 0.125; the choice is the best of all 41 looked at (or the released stick)."""
-    reset(opening_env, 2)
-    decoder = decoder_factory(opening_env, latent_dim=2, seed=7, scale=3.0)  # one whose best input is inside the box
-    cfg = HumanConfig(grid=11, horizon=2, max_candidates=25, refine=True)
-    human = make_human(opening_env, decoder, cfg)
-    seen: list[np.ndarray] = []
-    held = human._held
-    monkeypatch.setattr(human, "_held", lambda goal, z: seen.append(z.copy()) or held(goal, z))
-    z, cost = human.decide(GOAL)
-    assert [len(s) for s in seen] == [25, 8, 8]
-    costs = [held(GOAL, s) for s in seen]  # the look-ahead is deterministic: the same J again
-    centre, best = seen[0][np.argmin(costs[0])], costs[0].min()
-    for spacing, near, c in zip((0.25, 0.125), seen[1:], costs[1:]):
-        # The neighbours of the best so far, one spacing away (in the max norm).
-        np.testing.assert_allclose(np.abs(near - centre).max(axis=1), np.full(8, spacing))
-        if c.min() < best:
-            centre, best = near[np.argmin(c)], c.min()
-    assert not np.array_equal(z, np.zeros(2))  # the decoder moves the hand toward the handle: not a trivial case
-    np.testing.assert_array_equal(z, centre)
-    assert cost == best < costs[0].min()
-    # Without refinement the same human stops at the grid.
-    plain = make_human(opening_env, decoder, dataclasses.replace(cfg, refine=False))
-    np.testing.assert_array_equal(plain.decide(GOAL)[0], seen[0][np.argmin(costs[0])])
-
-
 def test_decision_is_deterministic(opening_env, decoder_factory, make_human):
     decoder = decoder_factory(opening_env, seed=4, scale=3.0)
     base = opening_env.unwrapped

@@ -19,7 +19,7 @@ from ula.data import RolloutConfig
 from ula.envs import registry
 from ula.errors import ConfigError
 from ula.evaluate import EvalConfig, SelectConfig
-from ula.human import RUN_HUMAN, HumanConfig
+from ula.human import HumanConfig
 from ula.latent import LatentConfig
 from ula.pretrain import PretrainConfig, SACConfig
 from ula.settings import parse, plain, settings
@@ -44,8 +44,7 @@ class RunConfig:
 def _default() -> RunConfig:
     """``ula run``'s default: SAC on 8 envs side by side, one update per 8 env steps (160k env steps, 20k updates,
     fused Adam; snapshots every 16k env steps, the last 5 rolled out), one autoencoder, 10 evaluation
-    placements, and a simulated human that tries two-stroke detours (1 s + 1 s) when no held input helps and searches
-    a 2-D latent's inputs coarse to fine (:data:`ula.human.RUN_HUMAN`).
+    placements, and a simulated human that tries two-stroke detours (1 s + 1 s) when no held input helps.
 
     How each setting was chosen, and what a run costs: docs/method.md.
     """
@@ -54,7 +53,7 @@ def _default() -> RunConfig:
                                 sac=SACConfig(target_entropy=-3.5, learning_rate=1e-3, n_steps=3, fused_adam=True)),
         rollout=RolloutConfig(n_pairs=14_000, n_snapshots=5, deterministic=True),
         latent=LatentConfig(epochs=200),
-        eval=EvalConfig(n_placements=10, human=RUN_HUMAN),
+        eval=EvalConfig(n_placements=10, human=HumanConfig(detour=10)),
     )
 
 

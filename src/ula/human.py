@@ -20,10 +20,6 @@ contains z = 0 (the released stick), with the simulator as the transition model 
   helps. A search that found nothing is not repeated until the state has changed. ``detour`` = 0 is the
   greedy human alone. With ``detour_release`` it lets go of the stick mid-plan once releasing it would end no
   worse than the plan (the goal reached on the way); without it, it carries every plan out.
-* Coarse to fine: a 2-D latent's 11 x 11 grid is 121 look-aheads per decision. With ``max_candidates`` and
-  ``refine`` the human looks at a coarser grid first, then around its best input at half the spacing, and again,
-  until the spacing is the full grid's or finer (5 x 5 + 8 + 8 = 41 for a 2-D latent): the look-ahead's cost is
-  its candidates, and J is smooth enough in z that the best of a coarse grid lies near the best of a fine one.
 * Stopping: the human keeps the stick released (z = 0, which the decoder maps to zero velocity) unless some
   z lowers J by more than ``tolerance`` -- as a person lets go of the stick when no push helps. Once the
   stick is released and nothing moves, the human stays put (the same state gives the same choice).
@@ -81,10 +77,6 @@ class HumanConfig:
     """Cap on the number of candidates grid^d per decision (None: no cap): the grid shrinks to the largest odd
     size within it, e.g. 25 keeps 11 values for a 1-D latent and 5 x 5 for a 2-D one. The look-ahead's cost is
     proportional to the candidates."""
-    refine: bool = False
-    """Where ``max_candidates`` shrank the grid, look again around the best candidate: its 3^d - 1 neighbours at
-    half the grid's spacing, then at half that, until the spacing is no coarser than the full grid's (a 2-D latent
-    capped at 25: 5 x 5, then 8 at spacing 0.25 and 8 at 0.125, 41 look-aheads instead of 121 at 0.2)."""
 
     def grid_size(self, latent_dim: int, cap: int | None = None) -> int:
         """Candidate values per dimension for a ``latent_dim``-D latent: ``grid``, shrunk to the largest odd size
@@ -101,12 +93,6 @@ class HumanConfig:
         if self.detour % self.replan_every:
             raise ConfigError(f"human.detour must be a multiple of human.replan_every ({self.replan_every}), "
                               f"got {self.detour}")
-
-
-RUN_HUMAN = HumanConfig(detour=10, max_candidates=25, refine=True)
-"""``ula run``'s simulated human (the ``default`` preset's, and the simulated study's under Ours): two-stroke
-detours of 1 s + 1 s where no held input helps, and a 2-D latent's grid searched coarse to fine (41 look-aheads per
-decision instead of 121; a 1-D latent keeps its 11)."""
 
 
 def latent_grid(grid: int, latent_dim: int) -> np.ndarray:
@@ -132,13 +118,6 @@ class SimulatedHuman:
         self.decoder = decoder
         self.config = config
         self.candidates = latent_grid(config.grid_size(decoder.latent_dim), decoder.latent_dim)
-        # Refinement (config.refine): spacings of the rounds after the grid, and the neighbour offsets of each.
-        spacing, full = 2.0 / (config.grid_size(decoder.latent_dim) - 1), 2.0 / (config.grid - 1)
-        self._refine_spacings: list[float] = []
-        while config.refine and spacing > full + 1e-12:
-            spacing /= 2.0
-            self._refine_spacings.append(spacing)
-        self._neighbours = latent_grid(3, decoder.latent_dim)[1:]  # {-1, 0, 1}^d without 0
         # Strokes of the two-stroke plans: at most ``grid`` inputs each (11 for 1-D, 3 x 3 for 2-D), so that the
         # pairs stay ~grid^2.
         self.strokes = latent_grid(config.grid_size(decoder.latent_dim, cap=config.grid), decoder.latent_dim)
@@ -160,22 +139,8 @@ class SimulatedHuman:
 
     def lookahead(self, goal: np.ndarray) -> np.ndarray:
         """J of every candidate z held for ``horizon`` control steps, re-decoded at every step."""
-        return self._held(goal, self.candidates)
-
-    def _held(self, goal: np.ndarray, z: np.ndarray) -> np.ndarray:
-        return self.simulate(goal, np.repeat(z[:, None, :], self.config.horizon, axis=1))[0]
-
-    def refine(self, goal: np.ndarray, z: np.ndarray, cost: float) -> tuple[np.ndarray, float]:
-        """The best of ``z`` (with J ``cost``) and its neighbours at each refinement spacing in turn (none unless
-        ``config.refine`` and the grid was capped); every round is centred on the best so far."""
-        for spacing in self._refine_spacings:
-            near = np.unique(np.clip(z + spacing * self._neighbours, -1.0, 1.0), axis=0)
-            near = near[np.any(near != z, axis=1)]  # at the box's edge a clipped neighbour can be z itself
-            costs = self._held(goal, near)
-            best = int(np.argmin(costs))
-            if costs[best] < cost:
-                z, cost = near[best], float(costs[best])
-        return z, cost
+        plans = np.repeat(self.candidates[:, None, :], self.config.horizon, axis=1)
+        return self.simulate(goal, plans)[0]
 
     def simulate(self, goal: np.ndarray, plans: np.ndarray, start: tuple[np.ndarray, ...] | None = None
                  ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
@@ -274,13 +239,13 @@ class SimulatedHuman:
             return self.candidates[0], rest[2]
         costs = self.lookahead(goal)
         best = int(np.argmin(costs))
-        z, cost = self.refine(goal, self.candidates[best], float(costs[best]))
-        released = costs[0] - cost <= self.config.tolerance  # candidates[0] is z = 0
-        if released and self.config.detour > 0 and self.plan_detour(goal):
+        if costs[0] - costs[best] <= self.config.tolerance:  # candidates[0] is z = 0
+            best = 0
+        if best == 0 and self.config.detour > 0 and self.plan_detour(goal):
             self._rest = None
             return self._next_planned()
-        self._rest = (obs, np.array(goal, copy=True), float(costs[0])) if released else None
-        return (self.candidates[0], float(costs[0])) if released else (z, cost)
+        self._rest = (obs, np.array(goal, copy=True), float(costs[0])) if best == 0 else None
+        return self.candidates[best], float(costs[best])
 
 
 def run_episode(env: Any, human: SimulatedHuman, goal: np.ndarray, options: dict[str, Any], seed: int

@@ -26,7 +26,7 @@ from ula import envs
 from ula.envs import PandaTaskEnv
 from ula.errors import ArtifactError, ConfigError
 from ula.files import write_json_atomic
-from ula.human import RUN_HUMAN, HumanConfig
+from ula.human import HumanConfig
 from ula.settings import NonNegativeFloat, Seed, plain, settings
 from ula.study.design import MAPPING_OF, StudyDesign, Trial, participant_id, schedule
 from ula.study.participants import (
@@ -97,7 +97,7 @@ class SimulatedStudy:
     """Participants, trials per condition, trial time limit, placement seed."""
     decoders: tuple[Path, ...] = ()
     """Decoders of Ours, toggled in this order (none: the one that ships for the task)."""
-    human: HumanConfig = RUN_HUMAN
+    human: HumanConfig = field(default_factory=lambda: HumanConfig(detour=10))
     """How a participant picks z under Ours (``ula run``'s default simulated human)."""
     stick: StickConfig = field(default_factory=StickConfig)
     """The stick's deadband and scaling."""
