@@ -139,14 +139,17 @@ def guard_velocities(qd: np.ndarray, q: np.ndarray, dt: float, qd_max: np.ndarra
     qd = np.asarray(qd, dtype=np.float64)
     if q.ndim != 2 or q.shape[1] != N_JOINTS or qd.shape != q.shape:
         return np.zeros((len(q), N_JOINTS))
-    bad = ~(np.all(np.isfinite(qd), axis=1) & np.all(np.isfinite(q), axis=1))
+    finite = np.isfinite(qd).all(axis=1) & np.isfinite(q).all(axis=1)
+    bad = not finite.all()
+    if bad:  # computed on zeros (no invalid-value warnings), stopped below
+        qd, q = np.where(finite[:, None], qd, 0.0), np.where(finite[:, None], q, 0.0)
     limit = np.minimum(np.asarray(qd_max, dtype=np.float64), limits.qd_max)
-    with np.errstate(invalid="ignore"):  # rows with non-finite entries are zeroed below
-        out = np.clip(qd, -limit, limit)
-        room_up = np.maximum(limits.q_max - q, 0.0) / dt
-        room_down = np.maximum(q - limits.q_min, 0.0) / dt
-        out = np.clip(out, -room_down, room_up)
-    out[bad] = 0.0
+    out = np.clip(qd, -limit, limit)
+    room_up = np.maximum(limits.q_max - q, 0.0) / dt
+    room_down = np.maximum(q - limits.q_min, 0.0) / dt
+    out = np.clip(out, -room_down, room_up)
+    if bad:
+        out[~finite] = 0.0
     return out
 
 
