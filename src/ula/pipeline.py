@@ -237,6 +237,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
     env_name = config.pretrain.env
     timings: dict[str, float] = {}
     start = time.time()
+    cpu = provenance.CpuShare()
     pool = multiprocessing.get_context("spawn").Pool(1, initializer=worker_init)
     try:
         ablation = pool.apply_async(_ablation, (config, out))
@@ -269,6 +270,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
                       if (p := out / "decoders" / f"selection_{m}.json").exists()},
         "timings_s": timings,
         "machine": provenance.machine(),
+        "cpu": cpu.read(),
     }
     write_json_atomic(out / "results.json", results)
     for method in METHODS:

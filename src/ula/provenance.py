@@ -86,6 +86,39 @@ def machine() -> dict[str, Any]:
             "python": platform.python_version(), "platform": platform.platform(), "packages": versions}
 
 
+def _busy_cpu_s() -> float | None:
+    """CPU seconds every process of the machine has spent busy since boot (Linux ``/proc/stat``), or None."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+        ticks = [int(x) for x in fields]
+    except (OSError, ValueError):
+        return None
+    idle = ticks[3] + (ticks[4] if len(ticks) > 4 else 0)  # idle, iowait
+    return (sum(ticks[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
+def _own_cpu_s() -> float:
+    import resource
+
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                 resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
+class CpuShare:
+    """How much of the machine a run had: CPU seconds it used (this process and its finished children) and CPU
+    seconds every other process used meanwhile. A wall time measured with others' CPU time beside it is not an idle
+    machine's; results say which."""
+
+    def __init__(self) -> None:
+        self._busy, self._own = _busy_cpu_s(), _own_cpu_s()
+
+    def read(self) -> dict[str, float | None]:
+        own = _own_cpu_s() - self._own
+        busy = _busy_cpu_s()
+        others = None if busy is None or self._busy is None else max(busy - self._busy - own, 0.0)
+        return {"this_run_cpu_s": round(own, 1), "other_processes_cpu_s": None if others is None else round(others, 1)}
+
+
 def _record(settings: dict[str, Any], inputs: Sequence[Path]) -> dict[str, Any]:
     return {"settings": json.loads(json.dumps(settings, default=str)),
             "inputs": {Path(p).name: digest(p) for p in inputs}}
