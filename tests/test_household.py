@@ -227,3 +227,29 @@ def test_pour_needs_the_bowl_pulled_and_drop_needs_the_pour_and_the_bin(env):
     assert not forward_info(base)["subtasks"]["e"]  # released beside the bin
     set_free(base, "cup", (bin_[0], bin_[1], 0.008))
     assert forward_info(base)["subtasks"]["e"]
+
+
+@pytest.mark.parametrize("kind", ["kinesthetic", "teleop"])
+def test_the_task_script_does_every_subtask_in_order_through_physics(env, kind):
+    """The household script (ula.demos.tasks.HouseholdScript), carried out by a demonstrator through the
+    simulator: clutter cleared, bowl pulled, cup grasped by closing the gripper, poured over the bowl and dropped
+    in the bin by opening it; the subtasks latch in the order a..e and nothing leaves the table."""
+    from ula.demos.collect import run_episode
+    from ula.demos.participants import kinesthetic_participants, teleop_participants
+
+    participant = (kinesthetic_participants if kind == "kinesthetic" else teleop_participants)(7, 0)[0]
+    base = env.unwrapped
+    order: list[str] = []
+    step = base.step
+
+    def recording_step(action):
+        out = step(action)
+        order.extend(k for k, done in out[4]["subtasks"].items() if done and k not in order)
+        return out
+
+    base.step = recording_step
+    rec, goals = run_episode(base, participant, np.random.default_rng(0), 100, max_steps=1200)
+    info = base.info()
+    assert info["success"] and order == list(household.SUBTASKS) and goals == list(household.SUBTASKS)
+    assert base.off_table() == 0 and len(rec["act"]) < 1200
+    assert all(np.all(np.abs(a) <= base.qd_limit + 1e-12) for a in rec["act"])  # every command within the limits

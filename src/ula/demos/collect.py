@@ -60,14 +60,19 @@ class DemoDataset(Dataset):
 
 def run_episode(env: envs.PandaTaskEnv, participant: Any, script_rng: np.random.Generator, seed: int,
                 max_steps: int = EPISODE_STEPS) -> tuple[dict[str, list], list[Any]]:
-    """One demonstration; returns the recorded lists (obs, act, next, dist) and the script's goals."""
+    """One demonstration (of any task with a script, :data:`ula.demos.tasks.SCRIPTS`); returns the recorded lists
+    (obs, act, next, dist) and the script's goals. A phase's gripper command is given before its steps."""
     kin = ArmKinematics(env)
-    script = SCRIPTS[_task_name(env)](env, kin)
+    if env.task.name not in SCRIPTS:
+        raise ConfigError(f"no task script for '{env.task.name}'; scripts exist for {', '.join(SCRIPTS)}")
+    script = SCRIPTS[env.task.name](env, kin)
     obs, _ = env.reset(seed=seed, options=script.start_options(script_rng))
     rec: dict[str, list] = {"obs": [], "act": [], "next": [], "dist": []}
     follower = PhaseFollower(script.phases(script_rng), kin, getattr(participant, "free_yaw", False))
     while len(rec["act"]) < max_steps and (now := follower.next()) is not None:
         phase, target = now
+        if phase.gripper is not None:
+            env.set_gripper(phase.gripper)
         command = np.zeros(7) if target is None else participant.command(kin, target, phase, follower.memory)
         sent = env.apply_command(command)
         nxt, _, _, _, info = env.step(sent)
@@ -79,7 +84,8 @@ def run_episode(env: envs.PandaTaskEnv, participant: Any, script_rng: np.random.
 
 def _task_name(env: envs.PandaTaskEnv) -> str:
     if not env.task.demonstrator:
-        raise ConfigError(f"no demonstrator for '{env.task.name}'; demonstrators exist for {', '.join(SCRIPTS)}")
+        demonstrators = [name for name, task in envs.TASKS.items() if task.demonstrator]
+        raise ConfigError(f"no demonstrator for '{env.task.name}'; demonstrators exist for {', '.join(demonstrators)}")
     return env.task.name
 
 

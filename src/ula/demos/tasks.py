@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ula.envs import TASKS, PandaTaskEnv, pushing
+from ula.envs import TASKS, PandaTaskEnv, household, pushing
 from ula.envs.arm import ArmKinematics, Pose, rot_axis, rot_z, rotation_error
 from ula.errors import ConfigError
 
@@ -35,6 +35,7 @@ class Phase:
         tol: position tolerance of "target reached", m (orientation: 0.05 rad).
         max_steps: control steps after which the segment is given up.
         hold: control steps with the arm still before the segment (the user lets go of the stick).
+        gripper: the gripper command during the segment: True open, False closed, None left as it is.
     """
 
     name: str
@@ -44,6 +45,7 @@ class Phase:
     tol: float = 0.01
     max_steps: int = 40
     hold: int = 0
+    gripper: bool | None = None
 
 
 @dataclass
@@ -324,7 +326,84 @@ class ReachingScript(Script):
         yield Phase("rest", lambda: self.kin.pose(), max_steps=1, hold=2)
 
 
+class HouseholdScript(Script):
+    """The household task's five subtasks in order (:data:`ula.envs.household.SUBTASKS`), with the hand pointing
+    down and the gripper worked at the phases that need it:
+
+    a. each clutter cube pushed 13 cm along x, away from the bowl's path toward the user (closed fingers behind it);
+    b. the bowl dragged toward the user by the closed fingers inside it, to 4 cm past subtask b's line;
+    c. the open hand lowered to the cup's grasp site, closed (the scene's weld grasp), the cup lifted;
+    d. the mouth carried over the bowl and the cup tilted to 110 deg, the mouth 4 cm above the rim's centre, until
+       the env reports the pour; then set upright;
+    e. the cup carried over the bin and let go (gripper open) until it rests inside.
+    """
+
+    SAFE_Z = 0.16  # m: the fingertips' height for moves between subtasks (above the bowl, the cubes and the bin)
+    PUSH_Z = 0.02  # m: fingertips' height when pushing a cube or dragging the bowl
+    CLEAR = 0.13  # m each cube is pushed (subtask a needs 0.10)
+    TILT = np.deg2rad(110.0)  # rad, past the pour's 100 deg
+    MOVE = 150  # control steps a move across the table may take (a slow joystick user needs 40 cm / 0.07 m/s)
+
+    def _xy(self, body: str) -> np.ndarray:
+        return self.env.data.xpos[self.env.model.body(body).id][:2].copy()
+
+    def _site(self, name: str) -> np.ndarray:
+        return self.env.data.site_xpos[self.env.model.site(name).id].copy()
+
+    def _done(self, key: str) -> bool:
+        return bool(self.env.info()["subtasks"][key])
+
+    def _up(self, name: str, rot: np.ndarray, **kw: Any) -> Phase:
+        return Phase(name, lambda: (np.array([*self.kin.pose()[0][:2], self.SAFE_Z]), rot), **kw)
+
+    def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
+        rot = self.kin.home_rot
+        self.goals = list(household.SUBTASKS)
+        bowl_x = self._xy("bowl")[0]
+        for cube in ("clutter1", "clutter2"):  # a
+            start = self._xy(cube)
+            sign = 1.0 if start[0] >= bowl_x else -1.0
+            behind = np.array([start[0] - sign * (household.CLUTTER_HALF + 0.03), start[1], self.PUSH_Z])
+            yield self._up(f"up before {cube}", rot, gripper=False)
+            yield self.fixed(f"above {cube}", behind + (self.SAFE_Z - self.PUSH_Z) * UP, rot, tol=0.01, max_steps=self.MOVE)
+            yield self.fixed(f"behind {cube}", behind, rot, tol=0.008)
+            end = behind + np.array([sign * self.CLEAR, 0.0, 0.0])
+            yield Phase(f"push {cube}", lambda end=end: (end, rot), contact=True, max_steps=60,
+                        done=lambda cube=cube, start=start: np.linalg.norm(self._xy(cube) - start) >= self.CLEAR - 0.01)
+        yield self._up("up before the bowl", rot)  # b
+        grip = np.array([0.0, -0.045, 0.0])  # inside the bowl, near the wall on the user's side
+        inside = lambda: np.array([*self._xy("bowl"), self.PUSH_Z]) + grip
+        yield Phase("above the bowl", lambda: (inside() + (self.SAFE_Z - self.PUSH_Z) * UP, rot), max_steps=self.MOVE)
+        yield Phase("into the bowl", lambda: (inside(), rot), tol=0.008)
+        goal_y = household.USER_EDGE_Y + household.PULLED - 0.04
+        yield Phase("pull the bowl", lambda: (inside() - np.array([0.0, 0.06, 0.0]), rot), contact=True,
+                    max_steps=80, done=lambda: self._xy("bowl")[1] <= goal_y)
+        yield self._up("out of the bowl", rot)
+        grasp = self._site("cup_grasp") + 0.02 * UP  # c: the fingertips 2 cm below the rim, where the cup stands now
+        yield self.fixed("above the cup", grasp + 0.12 * UP, rot, tol=0.004, gripper=True, max_steps=self.MOVE)
+        yield self.fixed("down to the grasp", grasp, rot, tol=0.006, gripper=True)
+        yield Phase("close", lambda: self.kin.pose(), max_steps=5, hold=2, gripper=False, done=lambda: False)
+        yield self._up("lift the cup", rot, max_steps=40)
+        pos, rot0 = self.kin.pose()  # d: targets are mouth positions, as in the Pouring script
+        offset = rot0.T @ (self._site("cup_mouth") - pos)
+        tilt_axis = np.array([1.0, 0.0, 0.0])  # the mouth turns toward the user (-y)
+
+        def pose(mouth: np.ndarray, angle: float) -> Pose:
+            r = rot_axis(tilt_axis, angle) @ rot0
+            return mouth - r @ offset, r
+
+        bowl = self._site("bowl")  # where the bowl is now: targets that followed it would chase a bowl they touch
+        yield Phase("cup over the bowl", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
+        yield Phase("pour", lambda: pose(bowl + 0.15 * UP, self.TILT), max_steps=120,
+                    done=lambda: self._done("d"))
+        yield Phase("set upright", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
+        bin_top = self._site("bin")  # e
+        yield Phase("over the bin", lambda: pose(bin_top + 0.10 * UP, 0.0), max_steps=self.MOVE)
+        yield Phase("let go", lambda: self.kin.pose(), max_steps=30, hold=2, gripper=True,
+                    done=lambda: self._done("e"))
+
+
 SCRIPTS: dict[str, type[Script]] = {
     "opening": OpeningScript, "pouring": PouringScript, "pushing": PushingScript, "reaching": ReachingScript,
-    "scooping": ScoopingScript,
+    "scooping": ScoopingScript, "household": HouseholdScript,
 }
