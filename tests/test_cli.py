@@ -43,9 +43,9 @@ def test_quick_run_writes_results(quick_run):
     machine = results["machine"]  # what made it besides the settings: results differ between CPUs' kernels
     assert machine["packages"]["torch"] == importlib.metadata.version("torch") and machine["cores"] == os.cpu_count()
     assert machine["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability() and machine["cpu"]
-    cpu = results["cpu"]  # whether the wall times are an idle machine's: others' CPU seconds during the run
-    assert cpu["this_run_cpu_s"] > 0.5 * results["timings_s"]["pretrain"]  # pre-training keeps a core busy
-    assert cpu["other_processes_cpu_s"] is None or cpu["other_processes_cpu_s"] >= 0.0
+    cpu = results["cpu_s"]  # whether the wall times are an idle machine's: others' CPU seconds during the run
+    assert cpu["this_run"] > 0.5 * results["timings_s"]["pretrain"]  # pre-training keeps a core busy
+    assert cpu["other_processes"] is None or cpu["other_processes"] >= 0.0
 
 
 def test_quick_run_leaves_every_artifact(quick_run):

@@ -270,7 +270,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
                       if (p := out / "decoders" / f"selection_{m}.json").exists()},
         "timings_s": timings,
         "machine": provenance.machine(),
-        "cpu": cpu.read(),
+        "cpu_s": cpu.read(),
     }
     write_json_atomic(out / "results.json", results)
     for method in METHODS:

@@ -93,8 +93,9 @@ def _busy_cpu_s() -> float | None:
         ticks = [int(x) for x in fields]
     except (OSError, ValueError):
         return None
-    idle = ticks[3] + (ticks[4] if len(ticks) > 4 else 0)  # idle, iowait
-    return (sum(ticks[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+    # user, nice, system, idle, iowait, irq, softirq: busy is all but idle and iowait (steal, time the hypervisor
+    # gave to other machines, is not this machine's work).
+    return (sum(ticks[:7]) - ticks[3] - (ticks[4] if len(ticks) > 4 else 0)) / os.sysconf("SC_CLK_TCK")
 
 
 def _own_cpu_s() -> float:
@@ -116,7 +117,7 @@ class CpuShare:
         own = _own_cpu_s() - self._own
         busy = _busy_cpu_s()
         others = None if busy is None or self._busy is None else max(busy - self._busy - own, 0.0)
-        return {"this_run_cpu_s": round(own, 1), "other_processes_cpu_s": None if others is None else round(others, 1)}
+        return {"this_run": round(own, 1), "other_processes": None if others is None else round(others, 1)}
 
 
 def _record(settings: dict[str, Any], inputs: Sequence[Path]) -> dict[str, Any]:

@@ -333,8 +333,9 @@ class HouseholdScript(Script):
     a. each clutter cube pushed 13 cm along x, away from the bowl's path toward the user (closed fingers behind it);
     b. the bowl dragged toward the user by the closed fingers inside it, to 4 cm past subtask b's line;
     c. the open hand lowered to the cup's grasp site, closed (the scene's weld grasp), the cup lifted;
-    d. the mouth carried over the bowl and the cup tilted to 110 deg, the mouth 4 cm above the rim's centre, until
-       the env reports the pour; then set upright;
+    d. the mouth carried 20 cm above the bowl's rim and the cup tilted to 110 deg toward the user, the mouth 15 cm
+       above the rim's centre (lower, the hand and wrist pushed the bowl away), until the env reports the pour;
+       then set upright;
     e. the cup carried over the bin and let go (gripper open) until it rests inside.
     """
 
@@ -392,7 +393,7 @@ class HouseholdScript(Script):
             r = rot_axis(tilt_axis, angle) @ rot0
             return mouth - r @ offset, r
 
-        bowl = self._site("bowl")  # where the bowl is now: targets that followed it would chase a bowl they touch
+        bowl = self._site("bowl")  # where the bowl is when the pour begins, kept if the hand nudges it
         yield Phase("cup over the bowl", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
         yield Phase("pour", lambda: pose(bowl + 0.15 * UP, self.TILT), max_steps=120,
                     done=lambda: self._done("d"))
