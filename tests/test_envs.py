@@ -205,6 +205,14 @@ def test_guard_velocities_guards_each_row_alone():
     batch = robot.guard_velocities(qd, q, 0.1, qd_max)
     rows = np.array([robot.guard_velocity(a, x, 0.1, qd_max) for a, x in zip(qd, q)])
     np.testing.assert_array_equal(batch, rows)
+
+    def reference(a, x):  # the guard written out for one row, independent of guard_velocities
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(x))):
+            return np.zeros(7)
+        a = np.clip(a, -qd_max, qd_max)
+        return np.clip(a, -np.maximum(x - robot.Q_MIN, 0.0) / 0.1, np.maximum(robot.Q_MAX - x, 0.0) / 0.1)
+
+    np.testing.assert_array_equal(batch, np.array([reference(a, x) for a, x in zip(qd, q)]))
     bad = ~(np.isfinite(qd).all(1) & np.isfinite(q).all(1))
     assert 0 < bad.sum() < len(bad) and np.all(batch[bad] == 0.0) and np.any(batch[~bad] != 0.0)
     np.testing.assert_array_equal(robot.guard_velocities(np.ones((2, 3)), q[:2], 0.1), np.zeros((2, 7)))

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco.studio")
+pytest.importorskip("mujoco.studio", reason="the browser view needs mujoco.studio (mujoco >= 4); this mujoco has none")
 
 from ula import envs
 from ula.teleop.backend import SimBackend
