@@ -23,11 +23,15 @@ contains z = 0 (the released stick), with the simulator as the transition model 
 * Stopping: the human keeps the stick released (z = 0, which the decoder maps to zero velocity) unless some
   z lowers J by more than ``tolerance`` -- as a person lets go of the stick when no push helps. Once the
   stick is released and nothing moves, the human stays put (the same state gives the same choice).
+* What J compares (:class:`Objective`): by default the env's state-error entries and the hand's distance to the
+  nearest object; a task of several steps (the household trial) aims it at other entries and at one place for
+  the hand (e.g. the cup's grasp) step by step, with :meth:`SimulatedHuman.aim`.
 """
 
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 import mujoco
@@ -95,6 +99,21 @@ class HumanConfig:
                               f"got {self.detour}")
 
 
+@dataclass(frozen=True)
+class Objective:
+    """What J measures: ``entries`` of the object state (names of ``env.object_names``) against the goal, and the
+    squared distance of the end-effector to ``site`` (+ ``offset``, m), weighted by ``reach_weight``.
+
+    ``entries`` None: the env's state-error entries; ``site`` None: the nearest object contact site (the default
+    shaping); ``reach_weight`` None: ``HumanConfig.robot_weight``.
+    """
+
+    entries: tuple[str, ...] | None = None
+    site: str | None = None
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    reach_weight: float | None = None
+
+
 def latent_grid(grid: int, latent_dim: int) -> np.ndarray:
     """(grid^d, d) candidate inputs over [-1, 1]^d, z = 0 first."""
     axis = np.linspace(-1.0, 1.0, grid)
@@ -124,18 +143,46 @@ class SimulatedHuman:
         self._pool = rollout.Rollout(nthread=config.threads)
         self._scratch = [mujoco.MjData(env.model) for _ in range(config.threads)]
         self._probe = mujoco.MjData(env.model)
-        self._err = slice(env.layout.error_slice[0] - 7, env.layout.error_slice[1] - 7)
         self._state_q, self._state_act = env.physics_state_indices()
+        self.objective: Objective | None = None
+        self.aim(Objective())
+
+    def aim(self, objective: Objective) -> None:
+        """Measure J by ``objective`` from now on (a new objective forgets the decisions and plans made so far)."""
+        if objective == self.objective:
+            return
+        env = self.env
+        names = env.error_names if objective.entries is None else objective.entries
+        self._err = np.array([env.object_names.index(n) for n in names], dtype=np.intp)
+        self._site = None if objective.site is None else env.model.site(objective.site).id
+        self._offset = np.array(objective.offset, dtype=np.float64)
+        self._reach_weight = self.config.robot_weight if objective.reach_weight is None else objective.reach_weight
+        self.objective = objective
         self.reset()
 
     def close(self) -> None:
         """Stop the look-ahead thread pool."""
         self._pool.close()
 
+    def error(self, data: mujoco.MjData, goal: np.ndarray) -> float:
+        """Distance of the objective's object entries in ``data`` from ``goal`` (kinematics must be current)."""
+        return float(np.linalg.norm(self.env.object_state(data)[self._err] - goal))
+
+    def reach(self, data: mujoco.MjData) -> float:
+        """Distance of the end-effector from where the objective wants it, m."""
+        if self._site is None:
+            return self.env.ee_to_object(data)
+        return float(np.linalg.norm(data.site_xpos[self._site] + self._offset - self.env.ee_position(data)))
+
+    def distance(self, data: mujoco.MjData, goal: np.ndarray) -> float:
+        """How far ``data`` is from meeting the objective: the object error, or, where the objective has no object
+        entries, the end-effector's distance from where it wants it."""
+        return self.error(data, goal) if len(self._err) else self.reach(data)
+
     def cost(self, data: mujoco.MjData, goal: np.ndarray) -> float:
         """J for the state held in ``data`` (kinematics must be current)."""
         err = self.env.object_state(data)[self._err] - goal
-        return float(err @ err + self.config.robot_weight * self.env.ee_to_object(data) ** 2)
+        return float(err @ err + self._reach_weight * self.reach(data) ** 2)
 
     def lookahead(self, goal: np.ndarray) -> np.ndarray:
         """J of every candidate z held for ``horizon`` control steps, re-decoded at every step."""
@@ -175,7 +222,7 @@ class SimulatedHuman:
                 obs[i] = env.observation(self._probe)
                 if h == plans.shape[1] - 1:
                     costs[i] = self.cost(self._probe, goal)
-                    errors[i] = np.linalg.norm(env.object_state(self._probe)[self._err] - goal)
+                    errors[i] = self.error(self._probe, goal)
         return costs, errors, (states, obs, ctrl)
 
     def reset(self) -> None:
@@ -192,7 +239,7 @@ class SimulatedHuman:
         """Search the two-stroke plans; queue the best one if it brings the object closer to the goal by more than
         ``detour_gain`` (returns whether it did)."""
         cfg = self.config
-        now = float(np.linalg.norm(self.env.object_state()[self._err] - goal))
+        now = self.error(self.env.data, goal)
         obs = self.env.observation()
         if now <= cfg.detour_gain or (self._failed is not None and np.array_equal(goal, self._failed[1])
                                       and np.max(np.abs(obs - self._failed[0])) < DETOUR_RETRY):

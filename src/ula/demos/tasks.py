@@ -337,6 +337,9 @@ class HouseholdScript(Script):
        above the rim's centre (lower, the hand and wrist pushed the bowl away), until the env reports the pour;
        then set upright;
     e. the cup carried over the bin and let go (gripper open) until it rests inside.
+
+    Started on a scene where some are done (a study participant starts the script again from the scene as it is),
+    it leaves out the subtasks the env reports done, and grasps the cup again if it is not in the hand.
     """
 
     SAFE_Z = 0.16  # m: the fingertips' height for moves between subtasks (above the bowl, the cubes and the bin)
@@ -360,6 +363,15 @@ class HouseholdScript(Script):
     def phases(self, rng: np.random.Generator) -> Iterator[Phase]:
         rot = self.kin.home_rot
         self.goals = list(household.SUBTASKS)
+        if not self._done("a"):
+            yield from self._clear(rot)
+        if not self._done("b"):
+            yield from self._pull(rot)
+        if not self.env.held:  # c, or the cup grasped again after it was lost from the hand
+            yield from self._grasp(rot)
+        yield from self._pour_and_drop()
+
+    def _clear(self, rot: np.ndarray) -> Iterator[Phase]:
         bowl_x = self._xy("bowl")[0]
         for cube in ("clutter1", "clutter2"):  # a
             start = self._xy(cube)
@@ -371,6 +383,8 @@ class HouseholdScript(Script):
             end = behind + np.array([sign * self.CLEAR, 0.0, 0.0])
             yield Phase(f"push {cube}", lambda end=end: (end, rot), contact=True, max_steps=60,
                         done=lambda cube=cube, start=start: np.linalg.norm(self._xy(cube) - start) >= self.CLEAR - 0.01)
+
+    def _pull(self, rot: np.ndarray) -> Iterator[Phase]:
         yield self._up("up before the bowl", rot)  # b
         grip = np.array([0.0, -0.045, 0.0])  # inside the bowl, near the wall on the user's side
         inside = lambda: np.array([*self._xy("bowl"), self.PUSH_Z]) + grip
@@ -380,11 +394,15 @@ class HouseholdScript(Script):
         yield Phase("pull the bowl", lambda: (inside() - np.array([0.0, 0.06, 0.0]), rot), contact=True,
                     max_steps=80, done=lambda: self._xy("bowl")[1] <= goal_y)
         yield self._up("out of the bowl", rot)
+
+    def _grasp(self, rot: np.ndarray) -> Iterator[Phase]:
         grasp = self._site("cup_grasp") + 0.02 * UP  # c: the fingertips 2 cm below the rim, where the cup stands now
         yield self.fixed("above the cup", grasp + 0.12 * UP, rot, tol=0.004, gripper=True, max_steps=self.MOVE)
         yield self.fixed("down to the grasp", grasp, rot, tol=0.006, gripper=True)
         yield Phase("close", lambda: self.kin.pose(), max_steps=5, hold=2, gripper=False, done=lambda: False)
         yield self._up("lift the cup", rot, max_steps=40)
+
+    def _pour_and_drop(self) -> Iterator[Phase]:
         pos, rot0 = self.kin.pose()  # d: targets are mouth positions, as in the Pouring script
         offset = rot0.T @ (self._site("cup_mouth") - pos)
         tilt_axis = np.array([1.0, 0.0, 0.0])  # the mouth turns toward the user (-y)
@@ -393,11 +411,12 @@ class HouseholdScript(Script):
             r = rot_axis(tilt_axis, angle) @ rot0
             return mouth - r @ offset, r
 
-        bowl = self._site("bowl")  # where the bowl is when the pour begins, kept if the hand nudges it
-        yield Phase("cup over the bowl", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
-        yield Phase("pour", lambda: pose(bowl + 0.15 * UP, self.TILT), max_steps=120,
-                    done=lambda: self._done("d"))
-        yield Phase("set upright", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
+        if not self._done("d"):
+            bowl = self._site("bowl")  # where the bowl is when the pour begins, kept if the hand nudges it
+            yield Phase("cup over the bowl", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
+            yield Phase("pour", lambda: pose(bowl + 0.15 * UP, self.TILT), max_steps=120,
+                        done=lambda: self._done("d"))
+            yield Phase("set upright", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
         bin_top = self._site("bin")  # e
         yield Phase("over the bin", lambda: pose(bin_top + 0.10 * UP, 0.0), max_steps=self.MOVE)
         yield Phase("let go", lambda: self.kin.pose(), max_steps=30, hold=2, gripper=True,

@@ -251,8 +251,9 @@ class PandaTaskEnv(gym.Env):
         data = self.data if data is None else data
         return data.qpos[self._arm_qpos].copy()
 
-    def ee_position(self) -> np.ndarray:
-        return self.data.site_xpos[self._ee].copy()
+    def ee_position(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """The end-effector's (site "ee") position in ``data`` (default: the env's own), m."""
+        return (self.data if data is None else data).site_xpos[self._ee].copy()
 
     def ee_to_object(self, data: mujoco.MjData | None = None) -> float:
         """Distance from the end-effector to the nearest object contact site of ``data``, m."""

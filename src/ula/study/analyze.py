@@ -6,6 +6,8 @@ participant, condition, trial, practice; practice runs are left out) and, option
 
 Per trial: Total Time, Control Time, Consistency and mode switches (:mod:`ula.teleop.metrics`), and whether the
 task was completed (the log's end reason is ``completed``). A trial that was not completed keeps the time it ran.
+From the env's ``info`` at the last logged step: in a task of subtasks (Household), how many were done in order
+(all, where the trial was completed), and how many objects were off the table.
 
 **Tests.** Each measure is averaged over a participant's trials per condition, and the conditions are compared
 with a one-way repeated-measures ANOVA (pingouin ``rm_anova``; with two conditions F(1, n-1) equals the paired
@@ -67,6 +69,10 @@ class TrialResult:
     mode_switches: int
     completed: bool
     log: str
+    subtasks: int | None = None
+    """Subtasks done in order by the end (None: the task has none, or the log does not say)."""
+    off_table: int | None = None
+    """Objects off the table at the end (None: the log does not say)."""
 
 
 @dataclass(frozen=True)
@@ -161,9 +167,23 @@ def trial_results(paths: Sequence[Path]) -> list[TrialResult]:
             raise ArtifactError(f"{path} and {seen[key]} are both trial {trial} of {pid} under {condition}")
         seen[key] = str(path)
         m = session_metrics(header, steps, str(path))
+        completed = end is not None and end.get("reason") == "completed"
+        info = (steps[-1].get("info") or {}) if steps else {}
         out.append(TrialResult(pid, condition, trial, m.total_time, m.control_time, m.consistency, m.mode_switches,
-                               completed=end is not None and end.get("reason") == "completed", log=str(path)))
+                               completed=completed, log=str(path), subtasks=_subtasks_done(info, completed),
+                               off_table=info.get("off_table")))
     return sorted(out, key=lambda t: (t.participant, CONDITIONS.index(t.condition), t.trial))
+
+
+def _subtasks_done(info: dict[str, Any], completed: bool) -> int | None:
+    """How many of the env's subtasks (``info["subtasks"]``, in order) were done: all of them in a completed trial
+    (its last logged step comes before the state that completed it)."""
+    done = info.get("subtasks")
+    if not isinstance(done, dict):
+        return None
+    if completed:
+        return len(done)
+    return next((i for i, v in enumerate(done.values()) if not v), len(done))
 
 
 def _rm_anova(rows: list[dict[str, Any]], dv: str, subject: str) -> tuple[float, tuple[int, int], float, float]:

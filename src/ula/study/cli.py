@@ -2,7 +2,8 @@
 
     ula study metrics LOG [LOG ...] [--json]
     ula study analyze DIR [--likert CSV] [--out DIR]
-    ula study run ENV --out DIR [--participants N] [--trials N] [--trial-s S] [--decoder FILE ...] [--seed N]
+    ula study run ENV --out DIR [--participants N] [--trials N] [--trial-s S] [--decoder FILE ...] [--candidates N]
+                  [--seed N]
     ula study session --participant P03 [--env opening] [--out DIR] [--decoder FILE ...] [--device D] [--viewer V]
                       [--trials N] [--practice-s S] [--trial-s S] [--seed N]
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +32,7 @@ def add_parsers(sub: Any) -> None:
                    help="questionnaire answers, CSV: participant,condition,scale,item,reversed,response")
     a.add_argument("--out", type=Path, default=None, help="report folder (default: FOLDER/analysis)")
     r = ssub.add_parser("run", help="the simulated study: a seeded population under both conditions, then the report")
-    r.add_argument("env", help="task with a study trial (opening, pushing)")
+    r.add_argument("env", help="task with a study trial (opening, pushing, household)")
     r.add_argument("--out", type=Path, default=Path("runs/study"), help="study folder (resumes)")
     r.add_argument("--participants", type=count, default=10, help="number of simulated participants")
     r.add_argument("--trials", type=count, default=2, help="trials per condition")
@@ -38,11 +40,14 @@ def add_parsers(sub: Any) -> None:
                    help="a trial not finished after this long ends as not completed, s")
     r.add_argument("--decoder", type=Path, action="append", default=[],
                    help="decoder of Ours (give two to toggle); default: the one that ships for the task")
+    r.add_argument("--candidates", type=int_in(3, 10_000), default=None,
+                   help="cap on the latent inputs a participant weighs per look under Ours (default: 11 per latent "
+                        "dimension; household's 2-D spaces: 121)")
     r.add_argument("--seed", type=seed, default=0, help="seed of the population, their stick noise and placements")
     ses = ssub.add_parser("session", help="one real participant: practice, trials and questionnaire per condition, "
                                         "in their counterbalanced order (resumes; docs/teleop.md)")
     ses.add_argument("--participant", required=True, help="participant id: P01, P02, ... (sets the order)")
-    ses.add_argument("--env", default="opening", help="task with a study trial (opening, pushing)")
+    ses.add_argument("--env", default="opening", help="task with a study trial (opening, pushing, household)")
     ses.add_argument("--out", type=Path, default=Path("runs/study"), help="study folder (shared by all participants)")
     ses.add_argument("--decoder", type=Path, action="append", default=[],
                    help="decoder of Ours (give two to toggle); default: the one that ships for the task")
@@ -78,6 +83,8 @@ def dispatch(args: argparse.Namespace) -> int:
         study = SimulatedStudy(env=args.env, decoders=tuple(args.decoder), seed=args.seed,
                                design=StudyDesign(participants=args.participants, trials=args.trials,
                                                   trial_s=args.trial_s, placement_seed=args.seed))
+        if args.candidates is not None:
+            study = replace(study, human=replace(study.human, max_candidates=args.candidates))
         out = writable_dir(args.out)
         trials = analyze.trial_results(run_study(study, out))
         result = analyze.analyze(trials)

@@ -3,11 +3,14 @@
 A participant sees the scene and knows the trial's goals (the current one first). What they do with the stick:
 
 - **Ours** (latent actions): the project's simulated human picks z (a look-ahead over held inputs, with two-stroke
-  detours where no held input helps: ``ula.human``), and the participant pushes the stick that way.
+  detours where no held input helps: ``ula.human``), and the participant pushes the stick that way. In a task of
+  several steps a coach (:class:`Aim`; ``ula.study.household``) says what the current step is, which latent space it
+  needs (the participant presses the toggle to get there) and when to press the gripper.
 - **End-Effector**: the participant follows the task's demonstration script with the goals of the trial (hand
   targets: above the handle, hook, pull to the goal, ...) and pushes the stick in the current mode (linear-xy,
   linear-z, angular) toward the target; when the current mode has nothing left to do, they press the toggle
-  until the mode that has, which costs them ``switch_steps`` with the stick let go per press.
+  until the mode that has, which costs them ``switch_steps`` with the stick let go per press; where the script's
+  phase wants the gripper open or closed and it is not, they press the gripper button (as long a pause).
 
 Person-like limits, the same in both conditions: decisions every ``replan_steps`` control steps (the stick is
 held in between); each decision reaches the stick ``reaction_steps`` late; Gaussian noise on each stick axis;
@@ -19,8 +22,8 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,7 +31,7 @@ import numpy as np
 from ula.demos.tasks import SCRIPTS, PhaseFollower
 from ula.envs import PandaTaskEnv
 from ula.envs.arm import ArmKinematics, rotation_error
-from ula.human import HumanConfig, SimulatedHuman
+from ula.human import HumanConfig, Objective, SimulatedHuman
 from ula.latent import DecoderFile
 from ula.teleop.devices import Action, InputDevice, InputSample, StickConfig, apply_stick
 from ula.teleop.ee_control import EE_MODES, EEConfig, stick_to_twist
@@ -94,6 +97,8 @@ def population(n: int, seed: int = 0) -> list[Participant]:
 class GoalSequence:
     """A trial's goals (object states over the task's error entries), reached in order within ``tolerance``."""
 
+    kind = "states"
+
     def __init__(self, goals: Sequence[np.ndarray], error_slice: tuple[int, int], tolerance: float) -> None:
         self.goals = [np.asarray(g, dtype=np.float64) for g in goals]
         self.error = slice(*error_slice)
@@ -105,12 +110,62 @@ class GoalSequence:
         """The goal being worked on (None when all are reached)."""
         return self.goals[self.reached] if self.reached < len(self.goals) else None
 
-    def update(self, obs: np.ndarray) -> bool:
+    def update(self, obs: np.ndarray, info: Mapping[str, Any] | None = None) -> bool:
         """Count the current goal as reached if ``obs`` is within tolerance of it; True once all are."""
         goal = self.current
         if goal is not None and np.linalg.norm(obs[self.error] - goal) <= self.tolerance:
             self.reached += 1
         return self.current is None
+
+
+class SubtaskSequence:
+    """A trial whose goals are the env's subtasks (``info()["subtasks"]``, e.g. Household's a..e), done in order:
+    a subtask counts once every one before it does."""
+
+    kind = "subtasks"
+
+    def __init__(self, subtasks: Sequence[str]) -> None:
+        self.goals = list(subtasks)
+        self.reached = 0
+
+    @property
+    def current(self) -> str | None:
+        """The subtask being worked on (None when all are done)."""
+        return self.goals[self.reached] if self.reached < len(self.goals) else None
+
+    def update(self, obs: np.ndarray, info: Mapping[str, Any] | None = None) -> bool:
+        """Count the subtasks ``info`` reports done, in order; True once all are."""
+        done = (info or {}).get("subtasks", {})
+        while self.current is not None and done.get(self.current, False):
+            self.reached += 1
+        return self.current is None
+
+
+Goals = GoalSequence | SubtaskSequence
+"""A trial's goals: object states, or the env's subtasks."""
+
+
+@dataclass(frozen=True)
+class Aim:
+    """What a latent-action participant works toward now (a coach's answer in a task of several steps).
+
+    Attributes:
+        goal: goal of the objective's object entries; None: nothing to do now (the stick is let go).
+        objective: what the simulated human's J measures.
+        space: the latent space (decoder, in toggle order) this step needs.
+        press: buttons to press before anything else (the gripper).
+        label: names the step; the participant's patience starts afresh when it changes.
+    """
+
+    goal: np.ndarray | None
+    objective: Objective = field(default_factory=Objective)
+    space: int = 0
+    press: tuple[Action, ...] = ()
+    label: str = ""
+
+
+Coach = Callable[[Goals], Aim]
+"""What a participant should do now in a task of several steps, given the trial's goals."""
 
 
 class SimulatedStick(InputDevice):
@@ -122,7 +177,7 @@ class SimulatedStick(InputDevice):
 
     name = "simulated participant"
 
-    def __init__(self, participant: Participant, env: PandaTaskEnv, goals: GoalSequence, stick: StickConfig,
+    def __init__(self, participant: Participant, env: PandaTaskEnv, goals: Goals, stick: StickConfig,
                  seed: Seed) -> None:
         self.participant, self.env, self.goals, self.stick = participant, env, goals, stick
         self.rng = np.random.default_rng(seed)
@@ -136,8 +191,8 @@ class SimulatedStick(InputDevice):
     def connect(self) -> None:
         pass
 
-    def decide(self) -> tuple[np.ndarray, int]:
-        """(raw stick (2,) without noise, toggle presses) for the current scene and goal."""
+    def decide(self) -> tuple[np.ndarray, tuple[Action, ...]]:
+        """(raw stick (2,) without noise, buttons to press) for the current scene and goal."""
         raise NotImplementedError
 
     def tick(self, k: int, j: int) -> None:
@@ -145,7 +200,7 @@ class SimulatedStick(InputDevice):
         if j != 0:
             return
         self.step = k
-        self.goals.update(self.env.observation())
+        self.goals.update(self.env.observation(), self.env.info())
         p = self.participant
         if self._pause > 0:
             self._pause -= 1
@@ -155,8 +210,8 @@ class SimulatedStick(InputDevice):
         elif k % p.replan_steps == 0:
             stick, presses = self.decide()
             if presses:
-                self._pending += [Action.TOGGLE] * presses
-                self._pause = presses * p.switch_steps - 1
+                self._pending += presses
+                self._pause = len(presses) * p.switch_steps - 1
                 stick = np.zeros(2)
             wanted = stick + self.rng.normal(0.0, p.noise, 2) * bool(np.any(stick))
         else:
@@ -174,54 +229,82 @@ class SimulatedStick(InputDevice):
 class LatentParticipant(SimulatedStick):
     """Drives learned latent actions: the simulated human's z (``ula.human``), pushed on the stick.
 
-    Where the object has not come closer to the goal for :data:`PATIENCE` control steps (whatever the look-ahead
-    advises), the participant tries something (:meth:`_stroke`), and then looks again from where that led.
+    With one decoder and object-state goals the participant works toward the current goal. With a ``coach``
+    (a task of several steps, several latent spaces) the coach's :class:`Aim` says what to work toward, in which
+    space (the participant presses the toggle until the mapping is there; the spaces are the decoders in toggle
+    order) and which buttons to press first.
+
+    Where the objective has not come :data:`PROGRESS` closer for :data:`PATIENCE` control steps (whatever the
+    look-ahead advises), the participant tries something (:meth:`_stroke`), and then looks again from where that
+    led.
     """
 
-    def __init__(self, participant: Participant, env: PandaTaskEnv, goals: GoalSequence, stick: StickConfig,
-                 seed: Seed, decoder: DecoderFile, human: HumanConfig) -> None:
+    def __init__(self, participant: Participant, env: PandaTaskEnv, goals: Goals, stick: StickConfig,
+                 seed: Seed, decoders: Sequence[DecoderFile], human: HumanConfig, coach: Coach | None = None
+                 ) -> None:
         super().__init__(participant, env, goals, stick, seed)
-        self.human = SimulatedHuman(env, decoder, human)
-        self.dim = decoder.latent_dim
+        self.humans = [SimulatedHuman(env, decoder, human) for decoder in decoders]
+        self.coach = coach
+        self.space = 0
+        """The latent space the mapping is in (the toggle's mode: only this participant presses it)."""
         self.explorations = 0
-        self._best = (np.inf, 0, -1)  # (error, control step it was reached, goal index)
+        self._best = (np.inf, 0, "")  # (distance to the aim, control step it was reached, the aim's label)
         self._explore: tuple[np.ndarray, int] | None = None  # (input, last step)
 
-    def decide(self) -> tuple[np.ndarray, int]:
+    def aim(self) -> Aim:
+        """What to work toward now: the coach's answer, or the current goal with the env's own objective."""
+        if self.coach is not None:
+            return self.coach(self.goals)
+        return Aim(self.goals.current, label=str(self.goals.reached))
+
+    def decide(self) -> tuple[np.ndarray, tuple[Action, ...]]:
         k = self.step
-        error = float(np.linalg.norm(self.env.observation()[self.goals.error] - self.goals.current))
-        if self._best[2] != self.goals.reached or error < self._best[0] - PROGRESS:
-            self._best = (error, k, self.goals.reached)
+        aim = self.aim()
+        if aim.press:
+            return np.zeros(2), aim.press
+        if aim.space != self.space:
+            presses = (aim.space - self.space) % len(self.humans)
+            self.space, self._explore = aim.space, None
+            return np.zeros(2), (Action.TOGGLE,) * presses
+        if aim.goal is None:
+            return np.zeros(2), ()
+        human = self.humans[self.space]
+        human.aim(aim.objective)
+        distance = human.distance(self.env.data, aim.goal)
+        if self._best[2] != aim.label or distance < self._best[0] - PROGRESS:
+            self._best = (distance, k, aim.label)
         if self._explore is not None and k <= self._explore[1]:
             z = self._explore[0]
         else:
             self._explore = None
-            z, _ = self.human.decide(self.goals.current)
+            z, _ = human.decide(aim.goal)
             if k - self._best[1] >= PATIENCE:
-                z, steps = self._stroke()
+                z, steps = self._stroke(human.decoder.latent_dim)
                 self._explore = (z, k + steps - 1)
-                self._best = (error, k + steps, self.goals.reached)
+                self._best = (distance, k + steps, aim.label)
                 self.explorations += 1
-        return (np.array([0.0, z[0]]) if self.dim == 1 else np.asarray(z[:2], dtype=np.float64)), 0
+        return (np.array([0.0, z[0]]) if len(z) == 1 else np.asarray(z[:2], dtype=np.float64)), ()
 
-    def _stroke(self) -> tuple[np.ndarray, int]:
+    def _stroke(self, dim: int) -> tuple[np.ndarray, int]:
         """The next try: with one latent dimension, strokes up and down in turn, each longer than the one
         before (what the stick can reach from here lies along one curve, and this walks it both ways); with two,
         a random direction."""
         i = self.explorations
-        if self.dim == 1:
+        if dim == 1:
             return np.array([EXPLORE_INPUT * (1.0 if i % 2 == 0 else -1.0)]), EXPLORE_STEPS * (1 + i)
-        direction = self.rng.normal(size=self.dim)
+        direction = self.rng.normal(size=dim)
         return EXPLORE_INPUT * direction / np.linalg.norm(direction), EXPLORE_STEPS
 
     def close(self) -> None:
-        self.human.close()
+        for human in self.humans:
+            human.close()
 
 
 class EndEffectorParticipant(SimulatedStick):
-    """Drives the End-Effector baseline along the task's demonstration script, one mode at a time."""
+    """Drives the End-Effector baseline along the task's demonstration script, one mode at a time, pressing the
+    gripper button where a phase of the script wants the gripper otherwise."""
 
-    def __init__(self, participant: Participant, env: PandaTaskEnv, goals: GoalSequence, stick: StickConfig,
+    def __init__(self, participant: Participant, env: PandaTaskEnv, goals: Goals, stick: StickConfig,
                  seed: Seed, ee: EEConfig) -> None:
         super().__init__(participant, env, goals, stick, seed)
         self.ee = ee
@@ -231,23 +314,28 @@ class EndEffectorParticipant(SimulatedStick):
         self._follower: PhaseFollower | None = None
 
     def _start_script(self) -> None:
-        script = SCRIPTS[self.env.task.name](self.env, self.kin, given_goals=self.goals.goals[self.goals.reached:])
+        given = self.goals.goals[self.goals.reached:] if isinstance(self.goals, GoalSequence) else None
+        script = SCRIPTS[self.env.task.name](self.env, self.kin, given_goals=given)
         self._follower = PhaseFollower(script.phases(self._script_rng), self.kin)
 
     def _needs(self, lin: np.ndarray, ang: np.ndarray, tol: float) -> list[bool]:
         return [bool(np.linalg.norm(lin[:2]) > 0.5 * tol), bool(abs(lin[2]) > 0.5 * tol or abs(ang[2]) > 0.03),
                 bool(np.linalg.norm(ang[:2]) > 0.03)]
 
-    def decide(self) -> tuple[np.ndarray, int]:
+    def decide(self) -> tuple[np.ndarray, tuple[Action, ...]]:
         if self._follower is None:
             self._start_script()
         now = self._follower.next()
         if now is None:  # the script ran out with goals left: start again from the scene as it is
             self._start_script()
             now = self._follower.next()
-        if now is None or now[1] is None:
-            return np.zeros(2), 0
+        if now is None:
+            return np.zeros(2), ()
         phase, target = now
+        if phase.gripper is not None and phase.gripper != self.env.gripper_open:
+            return np.zeros(2), (Action.GRIPPER,)
+        if target is None:
+            return np.zeros(2), ()
         # A person aims from where the hand will be once this decision reaches the stick: moved on by the stick
         # inputs already given and not yet acted on (an efference copy), and by one period at its present speed
         # (the arm's lag). Aimed from where the hand is now, a 0.2-0.5 s reaction makes them circle the target.
@@ -266,7 +354,7 @@ class EndEffectorParticipant(SimulatedStick):
                 presses += 1
             self.mode = (self.mode + presses) % len(EE_MODES)
         if presses:
-            return np.zeros(2), presses
+            return np.zeros(2), (Action.TOGGLE,) * presses
         mode = EE_MODES[self.mode]
         if mode == "linear-xy":
             stick = np.array([-lin[1], lin[0]]) / p.ease
@@ -275,4 +363,4 @@ class EndEffectorParticipant(SimulatedStick):
         else:
             stick = ang[:2] / ANGLE_EASE
         n = float(np.linalg.norm(stick))
-        return stick / n * max(p.gain * min(n, 1.0), MIN_PUSH) if n > 0 else stick, 0
+        return (stick / n * max(p.gain * min(n, 1.0), MIN_PUSH) if n > 0 else stick), ()

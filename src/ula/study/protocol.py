@@ -50,7 +50,7 @@ from ula.study.design import (
     practice_seed,
     schedule,
 )
-from ula.study.participants import GoalSequence
+from ula.study.participants import Goals
 from ula.study.simulate import trial_path, trial_scene, trial_task
 from ula.teleop.backend import RobotState
 from ula.teleop.devices import InputDevice
@@ -298,9 +298,9 @@ def run_participant(config: StudySession, study: Path, ask: Callable[[str], str]
     return outcome
 
 
-def _reached(goals: GoalSequence) -> Callable[[RobotState], bool]:
+def _reached(goals: Goals) -> Callable[[RobotState], bool]:
     """The ``done`` check of a trial: True once its goals are reached, in order."""
-    return lambda state: goals.update(state.obs)
+    return lambda state: goals.update(state.obs, state.info)
 
 
 def _run(config: SessionConfig, step: Step, say: Callable[[str], None], device: DeviceFactory | None,

@@ -24,17 +24,21 @@ import numpy as np
 
 from ula import envs
 from ula.envs import PandaTaskEnv
+from ula.envs.household import SUBTASKS, HouseholdEnv
 from ula.errors import ArtifactError, ConfigError
 from ula.files import write_json_atomic
 from ula.human import HumanConfig
 from ula.settings import NonNegativeFloat, Seed, plain, settings
 from ula.study.design import MAPPING_OF, StudyDesign, Trial, participant_id, schedule
+from ula.study.household import HouseholdCoach
 from ula.study.participants import (
     EndEffectorParticipant,
+    Goals,
     GoalSequence,
     LatentParticipant,
     Participant,
     SimulatedStick,
+    SubtaskSequence,
     population,
 )
 from ula.teleop.backend import SimBackend
@@ -56,6 +60,10 @@ class TrialTask:
     """Goals of the object state (the task's error entries), in the order they are to be reached."""
     tolerance: NonNegativeFloat = 0.02
     """A goal counts as reached within this distance (the task's error unit)."""
+    subtasks: tuple[str, ...] = ()
+    """Instead of goals: the env's subtasks (``info()["subtasks"]``) to be done, in this order."""
+    spaces: int = 1
+    """Latent spaces a simulated participant drives under Ours (decoders, in toggle order)."""
     instruction: str = ""
     """The goals in words, as a participant is told them."""
 
@@ -66,9 +74,12 @@ TRIAL_TASKS: dict[str, TrialTask] = {
                                      "stay open"),
     "pushing": TrialTask(goals=((0.68, 0.0), (0.52, 0.24)), tolerance=0.04,
                          instruction="push the ball away from the robot, then over to the left"),
+    "household": TrialTask(subtasks=tuple(SUBTASKS), spaces=2,
+                           instruction="push the two cubes out of the way, pull the bowl toward you, pick up the cup, "
+                                       "pour it over the bowl, then drop it into the bin"),
 }
 """The trial of each task that has one: open the closed drawer fully, then close it to 6 cm; push the ball far,
-then to the left."""
+then to the left; the household task's five subtasks in order (two latent spaces: hand free, cup in the hand)."""
 
 
 def trial_task(env: str) -> TrialTask:
@@ -79,11 +90,12 @@ def trial_task(env: str) -> TrialTask:
     return TRIAL_TASKS[name]
 
 
-def trial_scene(env: PandaTaskEnv, task: TrialTask, placement_seed: int) -> tuple[dict[str, Any], GoalSequence]:
+def trial_scene(env: PandaTaskEnv, task: TrialTask, placement_seed: int) -> tuple[dict[str, Any], Goals]:
     """A trial's reset options (the task's start state, the placement drawn with ``placement_seed``) and its goals
     (fresh: none reached yet). The simulated and the real study set up every trial through this."""
     placement = env.sample_placement(np.random.default_rng(placement_seed))
-    goals = GoalSequence([np.array(g) for g in task.goals], env.layout.error_slice, task.tolerance)
+    goals: Goals = (SubtaskSequence(task.subtasks) if task.subtasks else
+                    GoalSequence([np.array(g) for g in task.goals], env.layout.error_slice, task.tolerance))
     return {**task.start, "placement": placement}, goals
 
 
@@ -107,7 +119,10 @@ class SimulatedStudy:
     """Seed of the population and of the participants' stick noise."""
 
     def __post_init__(self) -> None:
-        trial_task(self.env)
+        task = trial_task(self.env)
+        if self.decoders and len(self.decoders) != task.spaces:
+            raise ConfigError(f"the {self.env} trial's participants drive {task.spaces} latent space(s): give "
+                              f"{task.spaces} --decoder (in toggle order), got {len(self.decoders)}")
 
     @property
     def task(self) -> TrialTask:
@@ -140,15 +155,16 @@ def run_trial(study: SimulatedStudy, participant: Participant, index: int, trial
     mapping = make_mapping(config, backend)
     device: SimulatedStick
     if isinstance(mapping, LatentMapping):
-        device = LatentParticipant(participant, env, goals, study.stick, seed, mapping.decoders[0], study.human)
+        coach = HouseholdCoach(env) if isinstance(env, HouseholdEnv) else None
+        device = LatentParticipant(participant, env, goals, study.stick, seed, mapping.decoders, study.human, coach)
     else:
         device = EndEffectorParticipant(participant, env, goals, study.stick, seed, study.ee)
     header = log_header(config, env_id, mapping, device)
     header.update(participant_model=participant.to_dict(), goals=[list(g) for g in task.goals],
-                  tolerance=task.tolerance, placement=placement)
+                  subtasks=list(task.subtasks), tolerance=task.tolerance, placement=placement)
     partial = path.with_name(path.name + ".partial")
     log = SessionLog(partial, header)
-    done: Callable[[Any], bool] = lambda state: goals.update(state.obs)
+    done: Callable[[Any], bool] = lambda state: goals.update(state.obs, state.info)
     try:
         run_session(backend, device, mapping, None, config.loop, log, on_tick=device.tick, done=done)
     finally:

@@ -9,7 +9,7 @@ layer, logs, viewers) is the same for both.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
@@ -32,6 +32,8 @@ class RobotState:
         jac: (6, 7) end-effector Jacobian (rows: linear m/rad, then angular rad/rad).
         obs: (n_obs,) the task observation s = (s_R, s_O) a decoder is conditioned on.
         gripper_open: whether the gripper is commanded open.
+        info: the task env's ``info()`` (e.g. Household's ``subtasks`` and ``success``); empty from a backend
+            that does not see the objects (a real arm).
     """
 
     time: float
@@ -42,6 +44,7 @@ class RobotState:
     jac: np.ndarray
     obs: np.ndarray
     gripper_open: bool
+    info: dict[str, Any] = field(default_factory=dict)
 
 
 class RobotBackend:
@@ -110,7 +113,7 @@ class SimBackend(RobotBackend):
         ee, ee_rot = arm.pose()
         return RobotState(time=float(self.data.time), q=self.env.joint_positions(),
                           qd=self.data.qvel[arm.dofs].copy(), ee=ee, ee_rot=ee_rot, jac=arm.jacobian(),
-                          obs=self.env.observation(), gripper_open=self.env.gripper_open)
+                          obs=self.env.observation(), gripper_open=self.env.gripper_open, info=self.env.info())
 
     def send(self, qd: np.ndarray) -> None:
         self.env.apply_command(qd)

@@ -258,7 +258,7 @@ def run_session(backend: RobotBackend, device: InputDevice, mapping: Mapping, vi
                 log.step(k=k, t=deadline - t0 + lateness, sim_time=state.time, stick=sample.raw, u=u_used,
                          mode=mapping.mode_name, toggles=[a.value for a in actions], gripper=_grip(controls.gripper),
                          stopped=controls.stopped, watchdog=watchdog, q=state.q, qd_cmd=qd_cmd, qd_sent=qd,
-                         limits=list(limits), ee=state.ee, obs=state.obs, late=lateness)
+                         limits=list(limits), ee=state.ee, obs=state.obs, info=state.info, late=lateness)
             for j in range(n_inner):
                 if j > 0:
                     if on_tick is not None:

@@ -11,7 +11,8 @@ Format (``format = "ula-teleop-log"``, version 1), every line one JSON object wi
   presses this step, e.g. ``["toggle", "gripper"]``), ``gripper`` ("open"/"closed"), ``stopped`` (stop button
   latched), ``watchdog`` (why motion is blocked, "" if it is not), ``q`` (rad), ``qd_cmd`` (mapping output, rad/s),
   ``qd_sent`` (after the safety layer, rad/s), ``limits`` (safety limits that acted), ``ee`` (m), ``obs`` (task
-  state s), ``late`` (how late the step started, s).
+  state s), ``info`` (the task env's ``info()``: e.g. objects off the table, Household's subtasks; empty on a real
+  arm), ``late`` (how late the step started, s).
 - ``end`` (last line, absent if the process died): ``reason`` ("quit", "duration", "interrupted", ...),
   ``steps``, ``t``.
 
