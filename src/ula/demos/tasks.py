@@ -374,6 +374,8 @@ class HouseholdScript(Script):
     def _clear(self, rot: np.ndarray) -> Iterator[Phase]:
         bowl_x = self._xy("bowl")[0]
         for cube in ("clutter1", "clutter2"):  # a
+            if self.env.clutter_moved()[cube] >= household.CLEARED:  # cleared before a restart of the script
+                continue
             start = self._xy(cube)
             sign = 1.0 if start[0] >= bowl_x else -1.0
             behind = np.array([start[0] - sign * (household.CLUTTER_HALF + 0.03), start[1], self.PUSH_Z])

@@ -182,12 +182,16 @@ class HouseholdEnv(PandaTaskEnv):
         return np.array([*np.concatenate(xy), *cup, *mouth, np.arccos(axis_z), float(data.eq_active[self._grasp]),
                          *data.xpos[self._body["bin"]][:2]])
 
+    def clutter_moved(self) -> dict[str, float]:
+        """How far each clutter cube is from its start spot of this episode (horizontally, m)."""
+        d = self.data
+        return {n: float(np.linalg.norm(d.xpos[self._body[n]][:2] - start)) for n, start in self._starts.items()}
+
     def subtasks_now(self) -> dict[str, bool]:
         """Which subtasks the current state shows (before latching); d needs the bowl pulled now, e needs d done."""
         d = self.data
         s = dict(zip(self.object_names, self.object_state(), strict=True))
-        cleared = all(np.linalg.norm(d.xpos[self._body[n]][:2] - self._starts[n]) >= CLEARED
-                      for n in ("clutter1", "clutter2"))
+        cleared = all(moved >= CLEARED for moved in self.clutter_moved().values())
         pulled = s["bowl_y"] - USER_EDGE_Y <= PULLED
         held = self.held
         poured = (held and pulled and s["tilt"] >= POUR_TILT and np.hypot(s["mouth_dx"], s["mouth_dy"]) <= POUR_RADIUS

@@ -54,7 +54,7 @@ class HouseholdCoach:
 
     Args:
         env: the household env being driven; the clutter's start spots are read at the first call (the trial's
-            start).
+            start) for the goals, how far the cubes have moved from the env.
     """
 
     def __init__(self, env: HouseholdEnv) -> None:
@@ -72,8 +72,9 @@ class HouseholdCoach:
         if now is None:
             return Aim(None)
         if now == "a":
+            moved = env.clutter_moved()
             for cube, start in self._starts.items():
-                if np.linalg.norm(np.array([s[f"{cube}_x"], s[f"{cube}_y"]]) - start) < household.CLEARED + 0.01:
+                if moved[cube] < household.CLEARED + 0.01:
                     away = 1.0 if start[0] >= s["bowl_x"] else -1.0
                     return Aim(start + np.array([away * CLEAR, 0.0]),
                                Objective((f"{cube}_x", f"{cube}_y"), site=cube), FIRST, label=f"a {cube}")
