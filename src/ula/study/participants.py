@@ -97,8 +97,6 @@ def population(n: int, seed: int = 0) -> list[Participant]:
 class GoalSequence:
     """A trial's goals (object states over the task's error entries), reached in order within ``tolerance``."""
 
-    kind = "states"
-
     def __init__(self, goals: Sequence[np.ndarray], error_slice: tuple[int, int], tolerance: float) -> None:
         self.goals = [np.asarray(g, dtype=np.float64) for g in goals]
         self.error = slice(*error_slice)
@@ -121,8 +119,6 @@ class GoalSequence:
 class SubtaskSequence:
     """A trial whose goals are the env's subtasks (``info()["subtasks"]``, e.g. Household's a..e), done in order:
     a subtask counts once every one before it does."""
-
-    kind = "subtasks"
 
     def __init__(self, subtasks: Sequence[str]) -> None:
         self.goals = list(subtasks)
