@@ -93,11 +93,11 @@ def write_report(analysis: StudyAnalysis, out: Path, title: str = "User study") 
         f"{LABELS[c]} {sum(t.completed for t in analysis.trials if t.condition == c)} / "
         f"{sum(t.condition == c for t in analysis.trials)}" for c in CONDITIONS) + ".", ""]
     if any(t.subtasks is not None for t in analysis.trials):
-        lines[-1:-1] = ["Subtasks done in order by the end of a trial, per trial: " + "; ".join(
+        lines += ["Subtasks done in order by the end of a trial, per trial: " + "; ".join(
             f"{LABELS[c]} " + ", ".join(str(t.subtasks) for t in analysis.trials if t.condition == c)
             for c in CONDITIONS) + ".", ""]
     if any(t.off_table for t in analysis.trials):
-        lines[-1:-1] = ["Trials that ended with an object off the table: " + ", ".join(
+        lines += ["Trials that ended with an object off the table: " + ", ".join(
             f"{LABELS[c]} {sum(bool(t.off_table) for t in analysis.trials if t.condition == c)}"
             for c in CONDITIONS) + ".", ""]
     for measure in MEASURES:
