@@ -182,10 +182,20 @@ class HouseholdEnv(PandaTaskEnv):
         return np.array([*np.concatenate(xy), *cup, *mouth, np.arccos(axis_z), float(data.eq_active[self._grasp]),
                          *data.xpos[self._body["bin"]][:2]])
 
+    @property
+    def clutter_starts(self) -> dict[str, np.ndarray]:
+        """Each clutter cube's start spot of this episode (x, y, m)."""
+        return {n: start.copy() for n, start in self._starts.items()}
+
     def clutter_moved(self) -> dict[str, float]:
         """How far each clutter cube is from its start spot of this episode (horizontally, m)."""
         d = self.data
         return {n: float(np.linalg.norm(d.xpos[self._body[n]][:2] - start)) for n, start in self._starts.items()}
+
+    def cup_over_bin(self) -> bool:
+        """Whether the cup's base is over the bin's inner square (at any height)."""
+        d = self.data
+        return bool(np.all(np.abs(d.xpos[self._body["cup"]][:2] - d.xpos[self._body["bin"]][:2]) <= BIN_INNER))
 
     def subtasks_now(self) -> dict[str, bool]:
         """Which subtasks the current state shows (before latching); d needs the bowl pulled now, e needs d done."""
@@ -198,8 +208,7 @@ class HouseholdEnv(PandaTaskEnv):
                   and s["mouth_dz"] >= 0.0)
         cup = d.xpos[self._body["cup"]] - d.xpos[self._body["bin"]]
         speed = float(np.linalg.norm(d.qvel[self._qvel["cup"]:self._qvel["cup"] + 3]))
-        dropped = (self._done["d"] and not held and bool(np.all(np.abs(cup[:2]) <= BIN_INNER))
-                   and cup[2] <= BIN_WALL and speed <= RESTING)
+        dropped = self._done["d"] and not held and self.cup_over_bin() and cup[2] <= BIN_WALL and speed <= RESTING
         return {"a": cleared, "b": pulled, "c": held and s["cup_z"] >= LIFTED, "d": poured, "e": dropped}
 
     def info(self) -> dict[str, Any]:

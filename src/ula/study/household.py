@@ -53,27 +53,22 @@ class HouseholdCoach:
     """The steps of the household task for a latent-action participant (see the module docstring).
 
     Args:
-        env: the household env being driven; the clutter's start spots are read at the first call (the trial's
-            start) for the goals, how far the cubes have moved from the env.
+        env: the household env being driven (the cubes' start spots and how far they moved, the grasp, the bin:
+            as the env measures them for its subtasks).
     """
 
     def __init__(self, env: HouseholdEnv) -> None:
         self.env = env
-        self._starts: dict[str, np.ndarray] | None = None
-
-    def _state(self) -> dict[str, float]:
-        return dict(zip(self.env.object_names, self.env.object_state(), strict=True))
 
     def __call__(self, goals: Goals) -> Aim:
-        env, s = self.env, self._state()
-        if self._starts is None:
-            self._starts = {c: np.array([s[f"{c}_x"], s[f"{c}_y"]]) for c in ("clutter1", "clutter2")}
+        env = self.env
+        s = dict(zip(env.object_names, env.object_state(), strict=True))
         now = goals.current
         if now is None:
             return Aim(None)
         if now == "a":
             moved = env.clutter_moved()
-            for cube, start in self._starts.items():
+            for cube, start in env.clutter_starts.items():
                 if moved[cube] < household.CLEARED + 0.01:
                     away = 1.0 if start[0] >= s["bowl_x"] else -1.0
                     return Aim(start + np.array([away * CLEAR, 0.0]),
@@ -82,7 +77,7 @@ class HouseholdCoach:
         if now == "b":
             return Aim(np.array([PULL_GOAL]), Objective(("bowl_y",), site="bowl"), FIRST, label="b")
         if not env.held:
-            if now == "e" and env.info()["subtasks"]["d"] and self._falling_into_bin(s):
+            if now == "e" and env.info()["subtasks"]["d"] and env.cup_over_bin():
                 return Aim(None, label="e falling")
             # Near the grasp the gripper is pressed: closed, it grasps; already closed (shut too far off), it
             # opens, to close again at the next look. Away from it a closed gripper is opened.
@@ -101,8 +96,3 @@ class HouseholdCoach:
         return Aim(np.array([s["bin_x"], s["bin_y"], HIGH, 0.0]),
                    Objective(("cup_x", "cup_y", "cup_z", "tilt"), reach_weight=0.0), CARRY,
                    press=(Action.GRIPPER,) if over_bin else (), label="over bin")
-
-    @staticmethod
-    def _falling_into_bin(s: dict[str, float]) -> bool:
-        return bool(abs(s["cup_x"] - s["bin_x"]) <= household.BIN_INNER
-                    and abs(s["cup_y"] - s["bin_y"]) <= household.BIN_INNER)
