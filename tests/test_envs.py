@@ -49,7 +49,7 @@ def test_env_id_accepts_names_and_ids():
     assert envs.env_id("opening") == "ula/Opening-v0"
     assert envs.env_id("Opening") == "ula/Opening-v0"
     assert envs.env_id("ula/opening-v0") == "ula/Opening-v0"
-    with pytest.raises(EnvironmentSpecError, match="known environments: household, household-carry, opening"):
+    with pytest.raises(EnvironmentSpecError, match="known environments: household, household-carry, household-cup, opening"):
         envs.env_id("juggling")
     assert issubclass(EnvironmentSpecError, UlaError)
 

@@ -215,6 +215,6 @@ def test_reaching_cups_follow_the_placement():
 
 
 def test_unknown_names_still_fail_with_the_known_list():
-    known = "household, household-carry, opening, pouring, pushing, reaching"
+    known = "household, household-carry, household-cup, opening, pouring, pushing, reaching"
     with pytest.raises(EnvironmentSpecError, match=f"known environments: {known}"):
         envs.env_id("juggling")

@@ -122,6 +122,50 @@ def test_weld_grasp_holds_lifts_and_releases_the_cup(env):
     assert info["warnings"] == 0
 
 
+def test_cup_env_closes_the_gripper_at_the_grasp_and_its_reach_term_does_not_jump():
+    """The pre-training scene of the cup's space: its gripper closes where a person would press and keeps the cup;
+    the reach term runs hand -> cup -> bowl or bin, so the grasp does not change it by more than the grasp radius."""
+    env = envs.make("household-cup")
+    base = env.unwrapped
+    assert envs.registry.drives("ula/HouseholdCup-v0", "ula/Household-v0")
+    assert base.object_names == household.HouseholdEnv.object_names
+    starts = set()
+    for seed in range(12):  # both starts, both scenes, and the same ones again for the same seed
+        env.reset(seed=seed)
+        starts.add((base.held, base.data.qpos[base.model.joint("bowl").qposadr[0] + 1] == household.PULLED_Y))
+        held = base.held
+        env.reset(seed=seed)
+        assert base.held == held
+    assert len(starts) == 4
+    env.reset(seed=1, options={"cup_held": False, "after_ab": True})
+    bowl_y = base.data.xpos[base.model.body("bowl").id][1]
+    assert not base.held and bowl_y == pytest.approx(household.PULLED_Y)
+    assert all(moved == pytest.approx(household.SHIFT) for moved in base.clutter_moved().values())
+    kin = ArmKinematics(base)
+    grasp = base.data.site_xpos[base.model.site("cup_grasp").id].copy()
+    q = kin.ik((grasp + [0.0, 0.0, 0.08], kin.home_rot), robot.HOME_Q, np.ones(7), robot.HOME_Q, iters=100)
+    env.reset(seed=1, options={"q": q, "cup_held": False, "after_ab": True})
+    reach = []
+    for _ in range(12):  # down onto the cup: nothing pressed, the gripper closes by itself
+        move_to(env, kin, grasp, 1)
+        reach.append(base.ee_to_object())
+        if base.held:
+            break
+        assert base.gripper_open and base.grasp_distance() > household.GRASP_RADIUS - 0.01
+    assert base.held and not base.gripper_open
+    weld = base.model.equality("grasp").id
+    base.data.eq_active[weld] = 0
+    free = base.ee_to_object()  # the same state, the cup not yet held: the grasp changes the term by at most
+    base.data.eq_active[weld] = 1  # twice the fingertips' distance to the grasp site
+    assert 0.0 <= free - reach[-1] <= 2 * base.grasp_distance() <= 2 * household.GRASP_RADIUS
+    bowl, bin_ = (base.data.site_xpos[base.model.site(n).id] for n in ("bowl", "bin"))
+    assert reach[-1] == pytest.approx(min(np.linalg.norm(bowl - base.ee_position()),
+                                          np.linalg.norm(bin_ - base.ee_position())))
+    info = move_to(env, kin, grasp + [0.0, 0.0, 0.12], 10)
+    assert base.held and base.observation()[OBS["cup_z"]] > household.LIFTED and info["warnings"] == 0
+    env.close()
+
+
 def test_closing_away_from_the_cup_then_touching_it_does_not_grasp(env):
     base = env.unwrapped
     env.reset(seed=1, options={"gripper_open": False})

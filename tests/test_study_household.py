@@ -13,7 +13,7 @@ from ula.errors import ConfigError
 from ula.human import HumanConfig, Objective, SimulatedHuman
 from ula.study import analyze
 from ula.study.design import StudyDesign, schedule
-from ula.study.household import CARRY, FIRST, PULL_GOAL, HouseholdCoach
+from ula.study.household import CARRY, FIRST, PULL_GOAL, HouseholdCoach, grasp_space
 from ula.study.participants import Aim, LatentParticipant, SubtaskSequence, population
 from ula.study.simulate import SimulatedStudy, run_trial, trial_scene, trial_task
 from ula.teleop.devices import Action, StickConfig
@@ -89,6 +89,19 @@ def test_coach_grasps_when_near_then_carries_in_the_second_space(env):
     assert not env.held and env.grasp_distance() < household.GRASP_RADIUS
     aim = coach(goals)
     assert aim.label == "grasp" and aim.press == (Action.GRIPPER,) and aim.space == FIRST  # grasp again
+
+
+def test_the_grasp_is_reached_in_the_cup_space_where_there_is_one(env, decoder_factory):
+    first = decoder_factory(envs.make("household").unwrapped, latent_dim=2)
+    carry = decoder_factory(envs.make("household-carry").unwrapped, latent_dim=2)
+    cup = decoder_factory(envs.make("household-cup").unwrapped, latent_dim=2)
+    assert grasp_space([first, carry]) == FIRST and grasp_space([first, cup]) == CARRY
+    assert grasp_space([cup, first]) == FIRST  # the toggle order decides: the cup space is the second
+    env.reset(seed=3)
+    goals = SubtaskSequence(household.SUBTASKS)
+    goals.reached = 2
+    aim = HouseholdCoach(env, grasp_space([first, cup]))(goals)
+    assert aim.label == "grasp" and aim.space == CARRY and aim.objective.site == "cup_grasp"
 
 
 def test_human_objective_measures_the_hand_at_a_site_and_defaults_to_the_env_error(env, decoder_factory):

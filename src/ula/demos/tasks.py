@@ -382,7 +382,10 @@ class HouseholdScript(Script):
             yield self._up(f"up before {cube}", rot, gripper=False)
             yield self.fixed(f"above {cube}", behind + (self.SAFE_Z - self.PUSH_Z) * UP, rot, tol=0.01, max_steps=self.MOVE)
             yield self.fixed(f"behind {cube}", behind, rot, tol=0.008)
-            end = behind + np.array([sign * self.CLEAR, 0.0, 0.0])
+            # The hand is aimed where the cube's centre should end up: the push stops once the cube has gone
+            # far enough, before the hand gets there (aimed at its own start + CLEAR, the hand left the cube
+            # ~2 cm short, and a hand slowing near its target, as a participant's does, short of subtask a).
+            end = np.array([start[0] + sign * self.CLEAR, start[1], self.PUSH_Z])
             yield Phase(f"push {cube}", lambda end=end: (end, rot), contact=True, max_steps=60,
                         done=lambda cube=cube, start=start: np.linalg.norm(self._xy(cube) - start) >= self.CLEAR - 0.01)
 

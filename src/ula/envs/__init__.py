@@ -8,7 +8,7 @@ import gymnasium as gym
 
 from ula.envs import registry, scene_env, scene_spec
 from ula.envs.base import CONTROL_HZ, EPISODE_STEPS, PandaTaskEnv, StateLayout
-from ula.envs.household import HouseholdCarryEnv, HouseholdEnv
+from ula.envs.household import HouseholdCarryEnv, HouseholdCupEnv, HouseholdEnv
 from ula.envs.opening import OpeningEnv
 from ula.envs.pouring import PouringEnv
 from ula.envs.pushing import PushingEnv
@@ -41,6 +41,20 @@ def make(name: str | os.PathLike, **kwargs) -> gym.Env:
 
 
 __all__ = [
-    "CONTROL_HZ", "EPISODE_STEPS", "TASKS", "HouseholdCarryEnv", "HouseholdEnv", "OpeningEnv", "PandaTaskEnv",
-    "PouringEnv", "PushingEnv", "ReachingEnv", "ScoopingEnv", "StateLayout", "TaskInfo", "env_id", "make",
+    "CONTROL_HZ",
+    "EPISODE_STEPS",
+    "TASKS",
+    "HouseholdCarryEnv",
+    "HouseholdCupEnv",
+    "HouseholdEnv",
+    "OpeningEnv",
+    "PandaTaskEnv",
+    "PouringEnv",
+    "PushingEnv",
+    "ReachingEnv",
+    "ScoopingEnv",
+    "StateLayout",
+    "TaskInfo",
+    "env_id",
+    "make",
 ]

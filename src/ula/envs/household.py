@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 
@@ -28,6 +29,8 @@ LIFTED = 0.05  # m the held cup's base must rise above the table
 POUR_TILT = np.deg2rad(100.0)  # rad from the vertical
 POUR_RADIUS = 0.05  # m, horizontal distance of the mouth from the bowl's centre while pouring
 RESTING = 0.05  # m/s: the cup rests in the bin when slower than this
+SHIFT = 0.13  # m: how far a clutter cube is moved in the scenes after subtask a (HouseholdCupEnv)
+PULLED_Y = USER_EDGE_Y + PULLED - 0.04  # m: the bowl's y in the scenes after subtask b (HouseholdCupEnv)
 SUBTASKS = {"a": "clutter cleared", "b": "bowl pulled", "c": "cup lifted", "d": "poured", "e": "cup dropped in bin"}
 
 # p(M): start spots on the table (m, robot base frame), drawn per episode and kept apart (FOOTPRINT, MIN_GAP).
@@ -237,3 +240,64 @@ class HouseholdCarryEnv(HouseholdEnv):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         return super().reset(seed=seed, options={"cup_held": True, **(options or {})})
 
+
+
+
+class HouseholdCupEnv(HouseholdEnv):
+    """Household's cup from table to bin: the scene of a latent space for everything done with the cup, grasping
+    it included (split by object: the first space keeps the clutter and the bowl).
+
+    The gripper is not in the latent action: a person presses it. Pre-trained with the gripper always open, a
+    hand-free space pushes the cup about but never puts its fingers around it, since nothing in its reward tells a
+    grasp from a push (docs/method.md, "Household"). Here the gripper stands in for the press a person makes once
+    the fingers are astride the cup: it closes by itself as soon as the fingertip centre is within
+    :data:`GRASP_RADIUS` of the cup's grasp site (the same weld as a pressed button) and stays closed for the
+    episode. Half of the resets start with the cup in the hand (:class:`HouseholdCarryEnv`'s start), half with it
+    on the table; half of them with the clutter and the bowl where a trial has them once subtasks a and b are done
+    (each cube :data:`SHIFT` along x away from the bowl, the bowl's y at :data:`PULLED_Y`), so that the space knows
+    the scenes it is used in.
+
+    Entropy term and state error are :class:`HouseholdCarryEnv`'s (where the cup is and which way it points; its
+    mouth relative to the bowl's rim). The reach term is the distance along the chain hand -> cup -> bowl or bin:
+    with the cup in the hand, the hand's distance to the nearer of the bowl and the bin (the carry space's term);
+    without it, the fingertip centre's distance to the cup's grasp site plus the grasp site's to the nearer of the
+    bowl and the bin, so that closing the hand on the cup does not change it. Decoders made here drive
+    ``ula/Household-v0`` (the registry's ``drives``).
+    """
+
+    contact_sites = ("bowl", "bin")
+    entropy_names = HouseholdCarryEnv.entropy_names
+    error_names = HouseholdCarryEnv.error_names
+    task = TASKS["household-cup"]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        gym.Env.reset(self, seed=seed)  # seeds self.np_random for the draws below
+        options = dict(options or {})
+        options.setdefault("cup_held", bool(self.np_random.random() < 0.5))
+        options.setdefault("after_ab", bool(self.np_random.random() < 0.5))
+        return super().reset(options=options)
+
+    def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
+        super().reset_objects(rng, options)
+        if not options.get("after_ab", False):
+            return
+        d = self.data
+        bowl = self._qpos["bowl"]
+        for cube in ("clutter1", "clutter2"):
+            adr = self._qpos[cube]
+            d.qpos[adr] += SHIFT if d.qpos[adr] >= d.qpos[bowl] else -SHIFT
+        d.qpos[bowl + 1] = PULLED_Y
+
+    def apply_command(self, action: np.ndarray) -> np.ndarray:
+        if self.gripper_open and self.grasp_distance() <= GRASP_RADIUS:
+            self.set_gripper(False)  # the press a person makes here; the weld takes in update_grasp
+        return super().apply_command(action)
+
+    def ee_to_object(self, data: mujoco.MjData | None = None) -> float:
+        data = self.data if data is None else data
+        ee = data.site_xpos[self._ee]
+        grasp = data.site_xpos[self._site["cup_grasp"]]
+        to_goal = min(float(np.linalg.norm(data.site_xpos[s] - grasp)) for s in self._contact_sites)
+        if data.eq_active[self._grasp]:
+            return float(min(np.linalg.norm(data.site_xpos[s] - ee) for s in self._contact_sites))
+        return float(np.linalg.norm(grasp - ee)) + to_goal

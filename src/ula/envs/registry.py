@@ -109,6 +109,11 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
              unit="m", error="cup mouth relative to the bowl's rim", goals=((0.0, 0.0, 0.05),),
              coverage_edges=_edges(np.linspace(-0.40, 0.40, 9)),  # the mouth's x offset from the bowl, 10 cm bins
              reach_weight=5.0, drives="ula/Household-v0"),
+    # Household's cup from the table to the bin, the grasp included (the gripper closes by itself at the grasp
+    # in pre-training); the state error and goal are household-carry's.
+    TaskInfo("household-cup", "ula/HouseholdCup-v0", "ula.envs.household:HouseholdCupEnv", latent_dim=2,
+             unit="m", error="cup mouth relative to the bowl's rim", goals=((0.0, 0.0, 0.05),),
+             coverage_edges=_edges(np.linspace(-0.40, 0.40, 9)), reach_weight=5.0, drives="ula/Household-v0"),
 )}
 """The built-in tasks, in the paper's order."""
 

@@ -2,14 +2,16 @@
 simulated human aims at, in which of the two latent spaces, and when to press the gripper.
 
 The two spaces are the decoders in toggle order: the first learned with the hand free (``ula run household``), the
-second with the cup in the hand (``ula run household-carry``; docs/method.md, "Household"). The steps:
+second for the cup, either with the cup in the hand (``ula run household-carry``) or from the table to the bin, its
+grasp included (``ula run household-cup``; docs/method.md, "Household"). The cup's grasp is reached in the second
+space where it was made for ``household-cup``, else in the first (:func:`grasp_space`). The steps:
 
 a. each clutter cube not yet cleared: the cube 13 cm along x from its start spot, away from the bowl (subtask a
    needs 10 cm), the hand at the cube (first space);
 b. the bowl's y to 4 cm past subtask b's line, the hand at the bowl (first space);
-c. with the cup not in the hand: the fingertips to the cup's grasp site (the objective has no object entries;
-   gripper opened first), the gripper pressed closed once they are within :data:`GRASP_AT` of it; with the cup in
-   the hand: the second space, the cup's base 15 cm above the table;
+c. with the cup not in the hand: the fingertips to the cup's grasp site in the grasp space (the objective has no
+   object entries; gripper opened first), the gripper pressed closed once they are within :data:`GRASP_AT` of it;
+   with the cup in the hand: the second space, the cup's base 15 cm above the table;
 d. the cup's mouth 15 cm above the bowl's rim, then, once within :data:`OVER` of it horizontally, the same with the
    cup tilted to 110 deg (the pour needs 100 deg);
 e. the cup's base 15 cm above the bin's centre and upright, the gripper pressed open once within :data:`OVER` of it
@@ -22,11 +24,14 @@ trials.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from ula.envs import household
 from ula.envs.household import HouseholdEnv
 from ula.human import Objective
+from ula.latent import DecoderFile
 from ula.study.participants import Aim, Goals
 from ula.teleop.devices import Action
 
@@ -49,16 +54,24 @@ FIRST, CARRY = 0, 1
 """The two latent spaces, in toggle order."""
 
 
+def grasp_space(decoders: Sequence[DecoderFile]) -> int:
+    """The space in which the cup's grasp is reached: the second where its decoder was made for ``household-cup``
+    (pre-trained to grasp), else the first (the hand-free space)."""
+    return CARRY if len(decoders) > CARRY and decoders[CARRY].env_id == "ula/HouseholdCup-v0" else FIRST
+
+
 class HouseholdCoach:
     """The steps of the household task for a latent-action participant (see the module docstring).
 
     Args:
         env: the household env being driven (the cubes' start spots and how far they moved, the grasp, the bin:
             as the env measures them for its subtasks).
+        grasp: the space in which the cup's grasp is reached (:func:`grasp_space`).
     """
 
-    def __init__(self, env: HouseholdEnv) -> None:
+    def __init__(self, env: HouseholdEnv, grasp: int = FIRST) -> None:
         self.env = env
+        self.grasp = grasp
 
     def __call__(self, goals: Goals) -> Aim:
         env = self.env
@@ -83,7 +96,8 @@ class HouseholdCoach:
             # opens, to close again at the next look. Away from it a closed gripper is opened.
             near = env.grasp_distance() <= GRASP_AT
             press = (Action.GRIPPER,) if near or not env.gripper_open else ()
-            return Aim(np.zeros(0), Objective((), site="cup_grasp", reach_weight=1.0), FIRST, press, label="grasp")
+            return Aim(np.zeros(0), Objective((), site="cup_grasp", reach_weight=1.0), self.grasp, press,
+                       label="grasp")
         if now == "c":
             return Aim(np.array([HIGH]), Objective(("cup_z",), reach_weight=0.0), CARRY, label="lift")
         mouth = ("mouth_dx", "mouth_dy", "mouth_dz")

@@ -30,7 +30,7 @@ from ula.files import write_json_atomic
 from ula.human import HumanConfig
 from ula.settings import NonNegativeFloat, Seed, plain, settings
 from ula.study.design import MAPPING_OF, StudyDesign, Trial, participant_id, schedule
-from ula.study.household import HouseholdCoach
+from ula.study.household import HouseholdCoach, grasp_space
 from ula.study.participants import (
     EndEffectorParticipant,
     Goals,
@@ -155,7 +155,8 @@ def run_trial(study: SimulatedStudy, participant: Participant, index: int, trial
     mapping = make_mapping(config, backend)
     device: SimulatedStick
     if isinstance(mapping, LatentMapping):
-        coach = HouseholdCoach(env) if isinstance(env, HouseholdEnv) else None
+        coach = (HouseholdCoach(env, grasp_space(mapping.decoders)) if isinstance(env, HouseholdEnv)
+                 else None)
         device = LatentParticipant(participant, env, goals, study.stick, seed, mapping.decoders, study.human, coach)
     else:
         device = EndEffectorParticipant(participant, env, goals, study.stick, seed, study.ee)
