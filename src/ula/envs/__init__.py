@@ -41,20 +41,7 @@ def make(name: str | os.PathLike, **kwargs) -> gym.Env:
 
 
 __all__ = [
-    "CONTROL_HZ",
-    "EPISODE_STEPS",
-    "TASKS",
-    "HouseholdCarryEnv",
-    "HouseholdCupEnv",
-    "HouseholdEnv",
-    "OpeningEnv",
-    "PandaTaskEnv",
-    "PouringEnv",
-    "PushingEnv",
-    "ReachingEnv",
-    "ScoopingEnv",
-    "StateLayout",
-    "TaskInfo",
-    "env_id",
+    "CONTROL_HZ", "EPISODE_STEPS", "TASKS", "HouseholdCarryEnv", "HouseholdCupEnv", "HouseholdEnv", "OpeningEnv",
+    "PandaTaskEnv", "PouringEnv", "PushingEnv", "ReachingEnv", "ScoopingEnv", "StateLayout", "TaskInfo", "env_id",
     "make",
 ]

@@ -241,8 +241,6 @@ class HouseholdCarryEnv(HouseholdEnv):
         return super().reset(seed=seed, options={"cup_held": True, **(options or {})})
 
 
-
-
 class HouseholdCupEnv(HouseholdEnv):
     """Household's cup from table to bin: the scene of a latent space for everything done with the cup, grasping
     it included (split by object: the first space keeps the clutter and the bowl).
@@ -261,8 +259,8 @@ class HouseholdCupEnv(HouseholdEnv):
     mouth relative to the bowl's rim). The reach term is the distance along the chain hand -> cup -> bowl or bin:
     with the cup in the hand, the hand's distance to the nearer of the bowl and the bin (the carry space's term);
     without it, the fingertip centre's distance to the cup's grasp site plus the grasp site's to the nearer of the
-    bowl and the bin, so that closing the hand on the cup does not change it. Decoders made here drive
-    ``ula/Household-v0`` (the registry's ``drives``).
+    bowl and the bin, so that closing the hand on the cup changes it by at most twice the fingertips' distance to
+    the grasp site. Decoders made here drive ``ula/Household-v0`` (the registry's ``drives``).
     """
 
     contact_sites = ("bowl", "bin")
@@ -296,8 +294,8 @@ class HouseholdCupEnv(HouseholdEnv):
     def ee_to_object(self, data: mujoco.MjData | None = None) -> float:
         data = self.data if data is None else data
         ee = data.site_xpos[self._ee]
-        grasp = data.site_xpos[self._site["cup_grasp"]]
-        to_goal = min(float(np.linalg.norm(data.site_xpos[s] - grasp)) for s in self._contact_sites)
         if data.eq_active[self._grasp]:
             return float(min(np.linalg.norm(data.site_xpos[s] - ee) for s in self._contact_sites))
-        return float(np.linalg.norm(grasp - ee)) + to_goal
+        grasp = data.site_xpos[self._site["cup_grasp"]]
+        to_goal = min(np.linalg.norm(data.site_xpos[s] - grasp) for s in self._contact_sites)
+        return float(np.linalg.norm(grasp - ee) + to_goal)
