@@ -94,6 +94,22 @@ def test_workspace_box_blocks_outward_motion_only(backend):
     assert v[0] > 0.02  # the motion along the floor survives
 
 
+@pytest.mark.parametrize("below", [0.0, 1e-5])
+def test_a_hand_on_the_box_floor_still_moves_along_it(backend, below):
+    """On the floor of the box (or a hair under it, as the physics leaves a hand pressed down), a push along the
+    table with a slight downward part moves the hand along the floor: only the outward part is removed. A
+    uniform scaling of the whole command would stop the arm there."""
+    st = backend.state()
+    lo = st.ee - np.array([0.3, 0.3, -below])  # the floor at the hand, or just above it
+    layer = SafetyLayer(SafetyConfig(workspace_min=tuple(lo), workspace_max=tuple(st.ee + 0.3)))
+    along = _twist_to_qd(st.jac, np.array([0.05, 0.0, -0.01, 0, 0, 0]), st.q, EEConfig())
+    for _ in range(30):  # let the acceleration ramp settle
+        out, acted = layer.filter(along, st.q, st.ee, st.jac[:3], DT)
+        v = st.jac[:3] @ out
+        assert v[2] >= 0.0  # never further out
+    assert "workspace" in acted and v[0] > 0.02  # the motion along the floor survives
+
+
 def hand_at(model: mujoco.MjModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """End-effector position (3,) and position Jacobian (3, 7) of the arm at joint positions ``q``."""
     d = mujoco.MjData(model)

@@ -12,8 +12,12 @@ see ``ula.teleop.loop``):
 4. **Acceleration**: the change from the previous command is at most ``qdd_max * accel_scale * dt`` per joint.
 5. **Position**: joints slow down linearly inside ``position_margin`` of a limit and never cross it
    (``ula.envs.robot.guard_velocity`` bounds the motion within one period by the room left).
-6. A last uniform scaling of the whole command keeps the predicted end-effector inside the box (steps 4-5 act
-   per joint and may bend the direction).
+6. **Workspace, last word**: steps 4-5 act per joint and may bend the direction back out of the box. What of
+   the predicted Cartesian velocity leaves it (or goes further out) is removed exactly: the least joint change
+   that sets those axes' velocities to what the box allows (a hair inward, :data:`BOX_INWARD`), within the
+   speed and position limits. Anything still outward after that is scaled away with the whole command. (A
+   uniform scaling alone stops the arm outright on the box's wall: at the floor, a push along the table with
+   the slightest downward part would give no motion at all.)
 
 The arm's limits (``ula.envs.robot.JointLimits``) are the Panda's unless the backend names others: a real arm
 that may be an FR3 uses the tightest of both (``RobotBackend.limits``).
@@ -38,6 +42,10 @@ from ula.envs import robot
 from ula.errors import ConfigError
 from ula.settings import NonNegativeFloat, PositiveFloat, settings
 from ula.teleop.devices import InputSample
+
+BOX_INWARD = 1e-8
+"""m/s toward the inside of the workspace box that step 6 aims the velocity of an offending axis at, rather than
+exactly at its wall (1 nm per 0.1 s), so that rounding cannot leave it pointing out."""
 
 
 @settings
@@ -132,7 +140,17 @@ class SafetyLayer:
         if not np.array_equal(guarded, out):
             acted.append("position")
         out = guarded
-        # Last word: uniform scaling keeps the predicted end-effector in the box.
+        # Last word: remove what steps 4-5 bent out of the box, then scale away any remainder.
+        v = jac_pos @ out
+        lo, hi = np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0)
+        bad = (v < lo) | (v > hi)
+        if bad.any():
+            rows = jac_pos[bad]
+            target = np.where(v < lo, lo + BOX_INWARD, hi - BOX_INWARD)[bad]
+            fix = rows.T @ np.linalg.solve(rows @ rows.T + 1e-12 * np.eye(len(rows)), target - v[bad])
+            out = robot.guard_velocity(np.clip(out + fix, -down, up), q, dt, lim, self.limits)
+            if "workspace" not in acted:
+                acted.append("workspace")
         alpha = self._box_scale(jac_pos @ out, ee, dt)
         if alpha < 1.0:
             out = out * alpha
