@@ -110,6 +110,23 @@ def test_a_hand_on_the_box_floor_still_moves_along_it(backend, below):
     assert "workspace" in acted and v[0] > 0.02  # the motion along the floor survives
 
 
+def test_on_the_floor_with_a_joint_at_its_limit_the_other_joints_carry_the_hand_along(backend):
+    """The same with a joint pinned at its limit (as a decoder drives the wrist to it): the outward part is removed
+    with the joints still free to move, and the hand keeps moving along the floor."""
+    st = backend.state()
+    q = st.q.copy()
+    q[5] = robot.Q_MAX[5]  # the wrist at its upper limit
+    lo = st.ee - np.array([0.3, 0.3, 0.0])
+    layer = SafetyLayer(SafetyConfig(workspace_min=tuple(lo), workspace_max=tuple(st.ee + 0.3)))
+    along = _twist_to_qd(st.jac, np.array([0.05, 0.0, -0.01, 0, 0, 0]), st.q, EEConfig())
+    along[5] = 0.5  # and the command pushes it further
+    for _ in range(30):
+        out, acted = layer.filter(along, q, st.ee, st.jac[:3], DT)
+        v = st.jac[:3] @ out
+        assert v[2] >= 0.0 and out[5] <= 0.0
+    assert {"workspace", "position"} <= set(acted) and v[0] > 0.02
+
+
 def hand_at(model: mujoco.MjModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """End-effector position (3,) and position Jacobian (3, 7) of the arm at joint positions ``q``."""
     d = mujoco.MjData(model)

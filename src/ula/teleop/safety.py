@@ -141,16 +141,7 @@ class SafetyLayer:
             acted.append("position")
         out = guarded
         # Last word: remove what steps 4-5 bent out of the box, then scale away any remainder.
-        v = jac_pos @ out
-        lo, hi = np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0)
-        bad = (v < lo) | (v > hi)
-        if bad.any():
-            rows = jac_pos[bad]
-            target = np.where(v < lo, lo + BOX_INWARD, hi - BOX_INWARD)[bad]
-            fix = rows.T @ np.linalg.solve(rows @ rows.T + 1e-12 * np.eye(len(rows)), target - v[bad])
-            out = robot.guard_velocity(np.clip(out + fix, -down, up), q, dt, lim, self.limits)
-            if "workspace" not in acted:
-                acted.append("workspace")
+        out = self._off_the_walls(out, q, ee, jac_pos, dt, down, up, acted)
         alpha = self._box_scale(jac_pos @ out, ee, dt)
         if alpha < 1.0:
             out = out * alpha
@@ -158,6 +149,29 @@ class SafetyLayer:
                 acted.append("workspace")
         self.prev = out.copy()
         return out, tuple(acted)
+
+    def _off_the_walls(self, out: np.ndarray, q: np.ndarray, ee: np.ndarray, jac_pos: np.ndarray, dt: float,
+                       down: np.ndarray, up: np.ndarray, acted: list[str]) -> np.ndarray:
+        """Step 6's removal: the least change of the joints still free that sets each offending axis's velocity
+        a hair inside what the box allows; a joint that the speed or position limits then hold back is left out
+        of the next try (three at most)."""
+        lo, hi = np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0)
+        free = np.ones(robot.N_JOINTS, dtype=bool)
+        for _ in range(3):
+            v = jac_pos @ out
+            bad = (v < lo) | (v > hi)
+            if not bad.any() or not free.any():
+                break
+            rows = jac_pos[bad][:, free]
+            target = np.where(v < lo, lo + BOX_INWARD, hi - BOX_INWARD)[bad]
+            wanted = out.copy()
+            wanted[free] += rows.T @ np.linalg.solve(rows @ rows.T + 1e-12 * np.eye(len(rows)), target - v[bad])
+            allowed = robot.guard_velocity(np.clip(wanted, -down, up), q, dt, self.qd_limit, self.limits)
+            free &= allowed == wanted
+            out = allowed
+            if "workspace" not in acted:
+                acted.append("workspace")
+        return out
 
     def _box_scale(self, v: np.ndarray, ee: np.ndarray, dt: float) -> float:
         """Largest alpha in [0, 1] with ee + alpha v dt inside the box, or not further outside."""
