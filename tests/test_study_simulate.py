@@ -48,6 +48,26 @@ def test_a_participant_opens_then_closes_the_drawer(tmp_path, condition):
     assert not any(s["watchdog"] for s in steps[5:])  # the participant is a live device to the loop
 
 
+def test_an_interrupted_trial_is_not_taken_for_a_finished_one(tmp_path, monkeypatch):
+    """Ctrl-C during a trial (the loop ends it "interrupted") stops the study and leaves the trial's log partial, so
+    a resume runs the trial again instead of skipping it."""
+    from ula.teleop import loop
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    study = SimulatedStudy(env="opening", design=StudyDesign(participants=1, trials=1, trial_s=5))
+    trial = schedule(study.design, 0)[0]
+    path = tmp_path / "trial.jsonl"
+    monkeypatch.setattr("ula.study.simulate.run_session", lambda *a, **k: loop.run_session(
+        *a, **{**k, "on_tick": interrupted}))
+    with pytest.raises(KeyboardInterrupt):
+        run_trial(study, population(1)[0], 0, trial, path)
+    assert not path.exists()
+    _, _, end = read_log(path.with_name(path.name + ".partial"))
+    assert end["reason"] == "interrupted"
+
+
 def test_study_runs_in_the_designs_order_reproducibly_and_resumes(tmp_path):
     study = SimulatedStudy(env="opening", design=StudyDesign(participants=2, trials=1, trial_s=4))
     logs = run_study(study, tmp_path / "a", progress=lambda _: None)

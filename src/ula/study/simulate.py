@@ -167,12 +167,14 @@ def run_trial(study: SimulatedStudy, participant: Participant, index: int, trial
     log = SessionLog(partial, header)
     done: Callable[[Any], bool] = lambda state: goals.update(state.obs, state.info)
     try:
-        run_session(backend, device, mapping, None, config.loop, log, on_tick=device.tick, done=done)
+        result = run_session(backend, device, mapping, None, config.loop, log, on_tick=device.tick, done=done)
     finally:
         log.close()
         device.close()
         backend.close()
         env.close()
+    if result.reason == "interrupted":  # Ctrl-C: the log stays partial, and the trial is run again on a resume
+        raise KeyboardInterrupt
     os.replace(partial, path)
     return path
 
