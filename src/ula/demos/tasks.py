@@ -344,7 +344,7 @@ class HouseholdScript(Script):
 
     SAFE_Z = 0.16  # m: the fingertips' height for moves between subtasks (above the bowl, the cubes and the bin)
     PUSH_Z = 0.02  # m: fingertips' height when pushing a cube or dragging the bowl
-    CLEAR = 0.13  # m each cube is pushed (subtask a needs 0.10)
+    CLEAR = household.SHIFT  # m each cube is pushed (subtask a needs 0.10)
     TILT = np.deg2rad(110.0)  # rad, past the pour's 100 deg
     MOVE = 150  # control steps a move across the table may take (a slow joystick user needs 40 cm / 0.07 m/s)
 
@@ -377,7 +377,7 @@ class HouseholdScript(Script):
             if self.env.clutter_moved()[cube] >= household.CLEARED:  # cleared before a restart of the script
                 continue
             start = self._xy(cube)
-            sign = 1.0 if start[0] >= bowl_x else -1.0
+            sign = self.env.away_from_bowl(start[0], bowl_x)
             behind = np.array([start[0] - sign * (household.CLUTTER_HALF + 0.03), start[1], self.PUSH_Z])
             yield self._up(f"up before {cube}", rot, gripper=False)
             yield self.fixed(f"above {cube}", behind + (self.SAFE_Z - self.PUSH_Z) * UP, rot, tol=0.01, max_steps=self.MOVE)
@@ -395,7 +395,7 @@ class HouseholdScript(Script):
         inside = lambda: np.array([*self._xy("bowl"), self.PUSH_Z]) + grip
         yield Phase("above the bowl", lambda: (inside() + (self.SAFE_Z - self.PUSH_Z) * UP, rot), max_steps=self.MOVE)
         yield Phase("into the bowl", lambda: (inside(), rot), tol=0.008)
-        goal_y = household.USER_EDGE_Y + household.PULLED - 0.04
+        goal_y = household.PULLED_Y
         yield Phase("pull the bowl", lambda: (inside() - np.array([0.0, 0.06, 0.0]), rot), contact=True,
                     max_steps=80, done=lambda: self._xy("bowl")[1] <= goal_y)
         yield self._up("out of the bowl", rot)

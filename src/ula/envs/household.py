@@ -29,8 +29,8 @@ LIFTED = 0.05  # m the held cup's base must rise above the table
 POUR_TILT = np.deg2rad(100.0)  # rad from the vertical
 POUR_RADIUS = 0.05  # m, horizontal distance of the mouth from the bowl's centre while pouring
 RESTING = 0.05  # m/s: the cup rests in the bin when slower than this
-SHIFT = 0.13  # m: how far a clutter cube is moved in the scenes after subtask a (HouseholdCupEnv)
-PULLED_Y = USER_EDGE_Y + PULLED - 0.04  # m: the bowl's y in the scenes after subtask b (HouseholdCupEnv)
+SHIFT = 0.13  # m a cube is pushed to clear it (a needs CLEARED): by the script, the study coach, HouseholdCupEnv
+PULLED_Y = USER_EDGE_Y + PULLED - 0.04  # m: the bowl's y once pulled (b's line + 4 cm): the same three
 SUBTASKS = {"a": "clutter cleared", "b": "bowl pulled", "c": "cup lifted", "d": "poured", "e": "cup dropped in bin"}
 
 # p(M): start spots on the table (m, robot base frame), drawn per episode and kept apart (FOOTPRINT, MIN_GAP).
@@ -185,6 +185,11 @@ class HouseholdEnv(PandaTaskEnv):
         return np.array([*np.concatenate(xy), *cup, *mouth, np.arccos(axis_z), float(data.eq_active[self._grasp]),
                          *data.xpos[self._body["bin"]][:2]])
 
+    @staticmethod
+    def away_from_bowl(cube_x: float, bowl_x: float) -> float:
+        """The direction along x (+1 or -1) a cube at ``cube_x`` is pushed to clear it: away from the bowl."""
+        return 1.0 if cube_x >= bowl_x else -1.0
+
     @property
     def clutter_starts(self) -> dict[str, np.ndarray]:
         """Each clutter cube's start spot of this episode (x, y, m)."""
@@ -283,7 +288,7 @@ class HouseholdCupEnv(HouseholdEnv):
         bowl = self._qpos["bowl"]
         for cube in ("clutter1", "clutter2"):
             adr = self._qpos[cube]
-            d.qpos[adr] += SHIFT if d.qpos[adr] >= d.qpos[bowl] else -SHIFT
+            d.qpos[adr] += self.away_from_bowl(d.qpos[adr], d.qpos[bowl]) * SHIFT
         d.qpos[bowl + 1] = PULLED_Y
 
     def apply_command(self, action: np.ndarray) -> np.ndarray:
@@ -293,9 +298,8 @@ class HouseholdCupEnv(HouseholdEnv):
 
     def ee_to_object(self, data: mujoco.MjData | None = None) -> float:
         data = self.data if data is None else data
-        ee = data.site_xpos[self._ee]
         if data.eq_active[self._grasp]:
-            return float(min(np.linalg.norm(data.site_xpos[s] - ee) for s in self._contact_sites))
+            return super().ee_to_object(data)
         grasp = data.site_xpos[self._site["cup_grasp"]]
         to_goal = min(np.linalg.norm(data.site_xpos[s] - grasp) for s in self._contact_sites)
-        return float(np.linalg.norm(grasp - ee) + to_goal)
+        return float(np.linalg.norm(grasp - data.site_xpos[self._ee]) + to_goal)

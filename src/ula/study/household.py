@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ula.envs import household
+from ula.envs import TASKS, household
 from ula.envs.household import HouseholdEnv
 from ula.human import Objective
 from ula.latent import DecoderFile
@@ -41,13 +41,13 @@ within :data:`ula.envs.household.GRASP_RADIUS`)."""
 OVER = 0.04
 """Horizontal distance (m) of the mouth from the bowl's centre within which the participant starts tilting (the
 pour counts within 5 cm), and of the cup from the bin's centre at which they let go (its inner half-side: 9 cm)."""
-CLEAR = 0.13
+CLEAR = household.SHIFT
 """m a clutter cube is pushed (subtask a needs :data:`ula.envs.household.CLEARED`)."""
 HIGH = 0.15
 """m: the held cup's height for carrying (its base above the table; the mouth above the bowl's rim)."""
 TILT = np.deg2rad(110.0)
 """rad: how far the cup is tilted to pour (the pour needs :data:`ula.envs.household.POUR_TILT`)."""
-PULL_GOAL = household.USER_EDGE_Y + household.PULLED - 0.04
+PULL_GOAL = household.PULLED_Y
 """m: the bowl's y aimed for (subtask b's line is at ``USER_EDGE_Y + PULLED``)."""
 
 FIRST, CARRY = 0, 1
@@ -57,7 +57,8 @@ FIRST, CARRY = 0, 1
 def grasp_space(decoders: Sequence[DecoderFile]) -> int:
     """The space in which the cup's grasp is reached: the second where its decoder was made for ``household-cup``
     (pre-trained to grasp), else the first (the hand-free space)."""
-    return CARRY if len(decoders) > CARRY and decoders[CARRY].env_id == "ula/HouseholdCup-v0" else FIRST
+    cup = TASKS["household-cup"].env_id
+    return CARRY if len(decoders) > CARRY and decoders[CARRY].env_id == cup else FIRST
 
 
 class HouseholdCoach:
@@ -83,7 +84,7 @@ class HouseholdCoach:
             moved = env.clutter_moved()
             for cube, start in env.clutter_starts.items():
                 if moved[cube] < household.CLEARED + 0.01:
-                    away = 1.0 if start[0] >= s["bowl_x"] else -1.0
+                    away = env.away_from_bowl(start[0], s["bowl_x"])
                     return Aim(start + np.array([away * CLEAR, 0.0]),
                                Objective((f"{cube}_x", f"{cube}_y"), site=cube), FIRST, label=f"a {cube}")
             return Aim(None, label="a")

@@ -121,7 +121,7 @@ class SafetyLayer:
             acted.append("velocity")
         # Workspace: remove the Cartesian velocity that would leave the box within dt.
         v = jac_pos @ out
-        v_ok = np.clip(v, np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0))
+        v_ok = np.clip(v, *self._box_velocity(ee, dt))
         if np.abs(v - v_ok).max() > 1e-12:
             jj = jac_pos @ jac_pos.T + 1e-4 * np.eye(3)
             out = np.clip(out + jac_pos.T @ np.linalg.solve(jj, v_ok - v), -lim, lim)
@@ -150,12 +150,17 @@ class SafetyLayer:
         self.prev = out.copy()
         return out, tuple(acted)
 
+    def _box_velocity(self, ee: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (m/s per axis) of the hand's velocity that keeps it in the box over ``dt``, or from going further
+        out where it is outside (then only motion back in)."""
+        return np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0)
+
     def _off_the_walls(self, out: np.ndarray, q: np.ndarray, ee: np.ndarray, jac_pos: np.ndarray, dt: float,
                        down: np.ndarray, up: np.ndarray, acted: list[str]) -> np.ndarray:
         """Step 6's removal: the least change of the joints still free that sets each offending axis's velocity
         a hair inside what the box allows; a joint that the speed or position limits then hold back is left out
         of the next try (three at most)."""
-        lo, hi = np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0)
+        lo, hi = self._box_velocity(ee, dt)
         free = np.ones(robot.N_JOINTS, dtype=bool)
         for _ in range(3):
             v = jac_pos @ out
