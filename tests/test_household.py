@@ -145,6 +145,7 @@ def test_cup_env_closes_the_gripper_at_the_grasp_and_its_reach_term_does_not_jum
     grasp = base.data.site_xpos[base.model.site("cup_grasp").id].copy()
     q = kin.ik((grasp + [0.0, 0.0, 0.08], kin.home_rot), robot.HOME_Q, np.ones(7), robot.HOME_Q, iters=100)
     env.reset(seed=1, options={"q": q, "cup_held": False, "after_ab": True})
+    pour_at = base.data.site_xpos[base.model.site("bowl").id] + household.POUR_AT  # the bowl as it stood
     reach = []
     for _ in range(12):  # down onto the cup: nothing pressed, the gripper closes by itself
         move_to(env, kin, grasp, 1)
@@ -155,14 +156,49 @@ def test_cup_env_closes_the_gripper_at_the_grasp_and_its_reach_term_does_not_jum
     assert base.held and not base.gripper_open
     weld = base.model.equality("grasp").id
     base.data.eq_active[weld] = 0
-    free = base.ee_to_object()  # the same state, the cup not yet held: the grasp changes the term by at most
-    base.data.eq_active[weld] = 1  # twice the fingertips' distance to the grasp site
-    assert 0.0 <= free - reach[-1] <= 2 * base.grasp_distance() <= 2 * household.GRASP_RADIUS
-    bowl, bin_ = (base.data.site_xpos[base.model.site(n).id] for n in ("bowl", "bin"))
-    assert reach[-1] == pytest.approx(min(np.linalg.norm(bowl - base.ee_position()),
-                                          np.linalg.norm(bin_ - base.ee_position())))
+    free = base.ee_to_object()  # the same state, the cup not yet held: the grasp changes the term by the
+    base.data.eq_active[weld] = 1  # fingertips' distance to the grasp site, within the grasp radius
+    assert free - reach[-1] == pytest.approx(base.grasp_distance()) and base.grasp_distance() <= household.GRASP_RADIUS
+    mouth = base.data.site_xpos[base.model.site("cup_mouth").id]
+    assert not base.poured and reach[-1] == pytest.approx(np.linalg.norm(pour_at - mouth))
     info = move_to(env, kin, grasp + [0.0, 0.0, 0.12], 10)
     assert base.held and base.observation()[OBS["cup_z"]] > household.LIFTED and info["warnings"] == 0
+    env.close()
+
+
+def test_cup_env_reach_term_turns_to_the_bin_once_the_cup_has_poured():
+    """Mouth -> over the bowl until the held cup pours (the bowl need not be pulled), base -> over the bin from then
+    on in the episode, upright again or let go (then with the hand -> cup leg again); a new episode starts over."""
+    env = envs.make("household-cup")
+    base = env.unwrapped
+    env.reset(seed=4, options={"cup_held": True, "after_ab": False})
+    site = {n: base.model.site(n).id for n in ("bowl", "bin", "cup_grasp", "cup_mouth")}
+    at = lambda name: base.data.site_xpos[site[name]].copy()
+    start = at("bowl") + household.POUR_AT  # where the bowl stood at the reset: pushing it moves no target
+    over_bowl = lambda: np.linalg.norm(start - at("cup_mouth"))
+    cup = base.model.body("cup").id
+    over_bin = lambda: np.linalg.norm(at("bin") + household.DROP_AT - base.data.xpos[cup])
+    hand = lambda: np.linalg.norm(at("cup_grasp") - base.ee_position())
+    assert base.held and not base.poured
+    for tilt, offset in ((95, (0.01, 0.0, 0.04)), (115, (0.07, 0.0, 0.05))):  # not yet a pour
+        set_free(base, "cup", *pour_pose(base, np.deg2rad(tilt), offset))
+        forward_info(base)
+        assert not base.poured and base.ee_to_object() == pytest.approx(over_bowl()) and over_bowl() > 0.01
+    set_free(base, "bowl", (base.placement["bowl_x"] - 0.1, base.placement["bowl_y"], 0.0))
+    forward_info(base)
+    assert base.ee_to_object() == pytest.approx(over_bowl())  # the bowl pushed away: the point stays
+    set_free(base, "bowl", (base.placement["bowl_x"], base.placement["bowl_y"], 0.0))
+    set_free(base, "cup", *pour_pose(base, np.deg2rad(115), (0.02, 0.0, 0.03)))
+    forward_info(base)
+    assert base.poured and not base.info()["subtasks"]["d"]  # the bowl is not pulled: no d, but a pour
+    set_free(base, "cup", (0.5, 0.0, 0.2))  # upright again, then let go: the bin stays the goal
+    forward_info(base)
+    assert base.ee_to_object() == pytest.approx(over_bin())
+    base.data.eq_active[base.model.equality("grasp").id] = 0
+    forward_info(base)
+    assert base.poured and base.ee_to_object() == pytest.approx(over_bin() + hand()) and hand() > 0.01
+    env.reset(seed=4, options={"cup_held": False})
+    assert not base.poured and base.ee_to_object() == pytest.approx(over_bowl() + hand())
     env.close()
 
 

@@ -31,6 +31,8 @@ POUR_RADIUS = 0.05  # m, horizontal distance of the mouth from the bowl's centre
 RESTING = 0.05  # m/s: the cup rests in the bin when slower than this
 SHIFT = 0.13  # m a cube is pushed to clear it (a needs CLEARED): by the script, the study coach, HouseholdCupEnv
 PULLED_Y = USER_EDGE_Y + PULLED - 0.04  # m: the bowl's y once pulled (b's line + 4 cm): the same three
+POUR_AT = np.array([0.0, 0.0, 0.05])  # m from the bowl's rim centre at the reset: household-cup's reach term
+DROP_AT = np.array([0.0, 0.0, 0.05])  # m from the bin's wall top centre: household-cup's reach term
 SUBTASKS = {"a": "clutter cleared", "b": "bowl pulled", "c": "cup lifted", "d": "poured", "e": "cup dropped in bin"}
 
 # p(M): start spots on the table (m, robot base frame), drawn per episode and kept apart (FOOTPRINT, MIN_GAP).
@@ -205,6 +207,13 @@ class HouseholdEnv(PandaTaskEnv):
         d = self.data
         return bool(np.all(np.abs(d.xpos[self._body["cup"]][:2] - d.xpos[self._body["bin"]][:2]) <= BIN_INNER))
 
+    def pouring(self) -> bool:
+        """Whether the held cup pours now: tilted at least :data:`POUR_TILT`, its mouth within :data:`POUR_RADIUS` of
+        the bowl's centre horizontally and above its rim (subtask d, less d's bowl pulled)."""
+        s = dict(zip(self.object_names, self.object_state(), strict=True))
+        return (self.held and s["tilt"] >= POUR_TILT and np.hypot(s["mouth_dx"], s["mouth_dy"]) <= POUR_RADIUS
+                and s["mouth_dz"] >= 0.0)
+
     def subtasks_now(self) -> dict[str, bool]:
         """Which subtasks the current state shows (before latching); d needs the bowl pulled now, e needs d done."""
         d = self.data
@@ -212,8 +221,7 @@ class HouseholdEnv(PandaTaskEnv):
         cleared = all(moved >= CLEARED for moved in self.clutter_moved().values())
         pulled = s["bowl_y"] - USER_EDGE_Y <= PULLED
         held = self.held
-        poured = (held and pulled and s["tilt"] >= POUR_TILT and np.hypot(s["mouth_dx"], s["mouth_dy"]) <= POUR_RADIUS
-                  and s["mouth_dz"] >= 0.0)
+        poured = pulled and self.pouring()
         cup = d.xpos[self._body["cup"]] - d.xpos[self._body["bin"]]
         speed = float(np.linalg.norm(d.qvel[self._qvel["cup"]:self._qvel["cup"] + 3]))
         dropped = self._done["d"] and not held and self.cup_over_bin() and cup[2] <= BIN_WALL and speed <= RESTING
@@ -261,45 +269,65 @@ class HouseholdCupEnv(HouseholdEnv):
     the scenes it is used in.
 
     Entropy term and state error are :class:`HouseholdCarryEnv`'s (where the cup is and which way it points; its
-    mouth relative to the bowl's rim). The reach term is the distance along the chain hand -> cup -> bowl or bin:
-    with the cup in the hand, the hand's distance to the nearer of the bowl and the bin (the carry space's term);
-    without it, the fingertip centre's distance to the cup's grasp site plus the grasp site's to the nearer of the
-    bowl and the bin, so that closing the hand on the cup changes it by at most twice the fingertips' distance to
-    the grasp site. Decoders made here drive ``ula/Household-v0`` (the registry's ``drives``).
+    mouth relative to the bowl's rim). The reach term is the distance along the task's chain hand -> cup -> bowl
+    -> bin: the fingertip centre's distance to the cup's grasp site while the cup is not held (so the grasp changes
+    the term by at most the grasp radius), plus the cup's mouth's distance to :data:`POUR_AT` over the bowl's
+    rim where the bowl stood at the reset (5 cm over it, the task's goal) until the held cup has poured in this
+    episode (:meth:`HouseholdEnv.pouring`, latched at each ``info()``), and from then on the cup's base's distance
+    to :data:`DROP_AT` (5 cm over the bin's walls). With the mouth held near a fixed point over the bowl, what is
+    left to vary is the cup's base about it: the tilt. Tried before (docs/method.md, "Household"): the hand's
+    distance to the nearer of the bowl and the bin (the carry space's term) carried the cup to the bin and never
+    over the bowl; the same to the bowl until poured brought the cup to the bowl but seldom tilted it; the mouth
+    over the bowl where it is now made the policy push the bowl along under the cup.
+    Decoders made here drive ``ula/Household-v0`` (the registry's ``drives``).
     """
 
     contact_sites = ("bowl", "bin")
-    entropy_names = HouseholdCarryEnv.entropy_names
+    entropy_names = (*HouseholdCarryEnv.entropy_names, "tilt")
     error_names = HouseholdCarryEnv.error_names
     task = TASKS["household-cup"]
+    poured = False
+    """Whether the held cup has poured in this episode (latched at each ``info()``): the reach term's goal is then
+    the bin instead of the bowl."""
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         gym.Env.reset(self, seed=seed)  # seeds self.np_random for the draws below
         options = dict(options or {})
         options.setdefault("cup_held", bool(self.np_random.random() < 0.5))
         options.setdefault("after_ab", bool(self.np_random.random() < 0.5))
+        self.poured = False
         return super().reset(options=options)
 
     def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         super().reset_objects(rng, options)
-        if not options.get("after_ab", False):
-            return
         d = self.data
         bowl = self._qpos["bowl"]
-        for cube in ("clutter1", "clutter2"):
-            adr = self._qpos[cube]
-            d.qpos[adr] += self.away_from_bowl(d.qpos[adr], d.qpos[bowl]) * SHIFT
-        d.qpos[bowl + 1] = PULLED_Y
+        if options.get("after_ab", False):
+            for cube in ("clutter1", "clutter2"):
+                adr = self._qpos[cube]
+                d.qpos[adr] += self.away_from_bowl(d.qpos[adr], d.qpos[bowl]) * SHIFT
+            d.qpos[bowl + 1] = PULLED_Y
+        # The bowl stands upright at a reset: its rim centre is its position plus the site's offset.
+        self._pour_at = d.qpos[bowl:bowl + 3] + self.model.site_pos[self._site["bowl"]] + POUR_AT
 
     def apply_command(self, action: np.ndarray) -> np.ndarray:
         if self.gripper_open and self.grasp_distance() <= GRASP_RADIUS:
             self.set_gripper(False)  # the press a person makes here; the weld takes in update_grasp
         return super().apply_command(action)
 
+    def info(self) -> dict[str, Any]:
+        self.poured = self.poured or self.pouring()
+        return super().info()
+
     def ee_to_object(self, data: mujoco.MjData | None = None) -> float:
+        """The reach term's distance for ``data`` (default: the env's own), its last leg chosen by this episode's
+        :attr:`poured`."""
         data = self.data if data is None else data
-        if data.eq_active[self._grasp]:
-            return super().ee_to_object(data)
-        grasp = data.site_xpos[self._site["cup_grasp"]]
-        to_goal = min(np.linalg.norm(data.site_xpos[s] - grasp) for s in self._contact_sites)
-        return float(np.linalg.norm(grasp - data.site_xpos[self._ee]) + to_goal)
+        site = self._site
+        if self.poured:
+            leg = np.linalg.norm(data.xpos[self._body["cup"]] - (data.site_xpos[site["bin"]] + DROP_AT))
+        else:
+            leg = np.linalg.norm(data.site_xpos[site["cup_mouth"]] - self._pour_at)
+        if not data.eq_active[self._grasp]:
+            leg += np.linalg.norm(data.site_xpos[site["cup_grasp"]] - data.site_xpos[self._ee])
+        return float(leg)
