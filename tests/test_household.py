@@ -197,7 +197,7 @@ def test_cup_env_reach_term_turns_to_the_bin_once_the_cup_has_poured():
     base.data.eq_active[base.model.equality("grasp").id] = 0
     forward_info(base)
     assert base.poured and base.ee_to_object() == pytest.approx(over_bin() + hand()) and hand() > 0.01
-    env.reset(seed=4, options={"cup_held": False})
+    env.reset(seed=4, options={"cup_held": False, "after_ab": False})  # the same placement, the cup on the table
     assert not base.poured and base.ee_to_object() == pytest.approx(over_bowl() + hand())
     env.close()
 

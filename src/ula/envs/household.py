@@ -268,18 +268,18 @@ class HouseholdCupEnv(HouseholdEnv):
     (each cube :data:`SHIFT` along x away from the bowl, the bowl's y at :data:`PULLED_Y`), so that the space knows
     the scenes it is used in.
 
-    Entropy term and state error are :class:`HouseholdCarryEnv`'s (where the cup is and which way it points; its
+    The entropy term is :class:`HouseholdCarryEnv`'s (where the cup's base and mouth are, m) plus the cup's tilt
+    (rad): without it the held cup was seldom tilted far enough to pour. The state error is the carry space's (the
     mouth relative to the bowl's rim). The reach term is the distance along the task's chain hand -> cup -> bowl
     -> bin: the fingertip centre's distance to the cup's grasp site while the cup is not held (so the grasp changes
     the term by at most the grasp radius), plus the cup's mouth's distance to :data:`POUR_AT` over the bowl's
     rim where the bowl stood at the reset (5 cm over it, the task's goal) until the held cup has poured in this
     episode (:meth:`HouseholdEnv.pouring`, latched at each ``info()``), and from then on the cup's base's distance
     to :data:`DROP_AT` (5 cm over the bin's walls). With the mouth held near a fixed point over the bowl, what is
-    left to vary is the cup's base about it: the tilt. Tried before (docs/method.md, "Household"): the hand's
-    distance to the nearer of the bowl and the bin (the carry space's term) carried the cup to the bin and never
-    over the bowl; the same to the bowl until poured brought the cup to the bowl but seldom tilted it; the mouth
-    over the bowl where it is now made the policy push the bowl along under the cup.
-    Decoders made here drive ``ula/Household-v0`` (the registry's ``drives``).
+    left to vary is the cup's base about it: the tilt. A goal that is the nearer of the bowl and the bin let the
+    policy carry the cup to the bin and never over the bowl, and a point over the bowl where it is now let it push
+    the bowl along under the cup (docs/method.md, "Household"). Decoders made here drive ``ula/Household-v0`` (the
+    registry's ``drives``).
     """
 
     contact_sites = ("bowl", "bin")
