@@ -68,7 +68,9 @@ class HouseholdEnv(PandaTaskEnv):
 
     Reset options: ``placement`` (dict of :data:`PLACEMENT_RANGE`'s keys), ``q`` (7 joint positions),
     ``gripper_open`` (bool, default True), ``cup_held`` (bool: the cup starts upright in the closed hand with the
-    weld on, its grasp site at the fingertip centre).
+    weld on, its grasp site at the fingertip centre), ``after_ab`` (bool: the scene as a trial leaves it once a and
+    b are done, each cube :data:`SHIFT` along x away from the bowl, the bowl's y at :data:`PULLED_Y`; the cubes'
+    start spots, from which a measures, are the placement's).
     """
 
     scene_xml = ASSETS / "household.xml"
@@ -135,6 +137,12 @@ class HouseholdEnv(PandaTaskEnv):
             d.qpos[self._qpos[name]:self._qpos[name] + 7] = self.model.qpos0[self._qpos[name]:self._qpos[name] + 7]
             d.qvel[self._qvel[name]:self._qvel[name] + 6] = 0.0
         self._starts = {n: d.qpos[self._qpos[n]:self._qpos[n] + 2].copy() for n in ("clutter1", "clutter2")}
+        if options.get("after_ab", False):  # the cubes pushed aside, the bowl pulled (their start spots stay)
+            bowl = self._qpos["bowl"]
+            for cube in ("clutter1", "clutter2"):
+                adr = self._qpos[cube]
+                d.qpos[adr] += self.away_from_bowl(d.qpos[adr], d.qpos[bowl]) * SHIFT
+            d.qpos[bowl + 1] = PULLED_Y
         d.eq_active[self._grasp] = 0
         if options.get("cup_held", False):
             self.model.eq_data[self._grasp, 3:6], self.model.eq_data[self._grasp, 6:10] = self._held_pose
@@ -302,11 +310,6 @@ class HouseholdCupEnv(HouseholdEnv):
         super().reset_objects(rng, options)
         d = self.data
         bowl = self._qpos["bowl"]
-        if options.get("after_ab", False):
-            for cube in ("clutter1", "clutter2"):
-                adr = self._qpos[cube]
-                d.qpos[adr] += self.away_from_bowl(d.qpos[adr], d.qpos[bowl]) * SHIFT
-            d.qpos[bowl + 1] = PULLED_Y
         # The bowl stands upright at a reset: its rim centre is its position plus the site's offset.
         self._pour_at = d.qpos[bowl:bowl + 3] + self.model.site_pos[self._site["bowl"]] + POUR_AT
 

@@ -1,0 +1,104 @@
+"""Does a household latent space pour? A probe of the decoder, and what its pre-training's rollouts hold.
+
+    python benchmarks/household_pour.py --decoder DECODER.pt [--seconds 60] [--placements 6]
+    python benchmarks/household_pour.py --dataset RUN/datasets/ours.h5 [...]
+
+Probe: on ``ula/Household-v0`` with the scene as a trial leaves it after subtasks a and b (reset option
+``after_ab``) and the cup held at the home pose, the two-stroke simulated human (5 x 5 held inputs per look, as
+``ula study run --candidates 25``) follows the study coach's two objectives for d: the mouth 15 cm over the bowl,
+then, within 4 cm of it horizontally, the same tilted to 110 deg. Per placement (seeds 1000, 1001, ...): when d
+latched, the mouth's closest horizontal approach to the bowl's centre, the largest tilt with the mouth within
+5 cm of it, and whether the bowl is still in the pulled zone (d needs it there).
+
+Dataset: per rollout dataset of a household scene, the episodes that grasped the cup (of those starting with it on
+the table), the held pairs with the mouth within 5 cm of the bowl and tilted 100 deg or more, the pairs (episodes)
+that pour, how often the bowl is 10 cm or more from its episode start, and the episodes that ended with something
+off the table (the table in docs/method.md, "Teaching the cup's space to pour").
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import h5py
+import numpy as np
+
+from ula import decoders, envs
+from ula.envs import household
+from ula.human import HumanConfig, Objective, SimulatedHuman
+from ula.study.household import HIGH, OVER, TILT
+
+NAMES = household.HouseholdEnv.object_names
+MOUTH = ("mouth_dx", "mouth_dy", "mouth_dz")
+
+
+def probe(path: str, seconds: float, placements: int) -> None:
+    dec = decoders.load(path)
+    env = envs.make("household").unwrapped
+    human = SimulatedHuman(env, dec, HumanConfig(detour=10, max_candidates=25))
+    try:
+        for seed in range(placements):
+            placement = env.sample_placement(np.random.default_rng(1000 + seed))
+            env.reset(seed=seed, options={"placement": placement, "cup_held": True, "after_ab": True})
+            stage, closest, tilt, poured, z = None, np.inf, 0.0, None, np.zeros(dec.latent_dim)
+            for step in range(int(seconds / env.control_dt)):
+                s = dict(zip(NAMES, env.object_state(), strict=True))
+                h = float(np.hypot(s["mouth_dx"], s["mouth_dy"]))
+                closest = min(closest, h)
+                if h <= household.POUR_RADIUS:
+                    tilt = max(tilt, float(np.rad2deg(s["tilt"])))
+                want = "over" if h > OVER else "pour"
+                if want != stage:
+                    stage = want
+                    human.aim(Objective(MOUTH if want == "over" else (*MOUTH, "tilt"), reach_weight=0.0))
+                    human.reset()
+                    goal = np.array([0.0, 0.0, HIGH] if want == "over" else [0.0, 0.0, HIGH, TILT])
+                if step % 2 == 0:  # a look every two periods, as the study's participants replan
+                    z, _ = human.decide(goal)
+                env.step(dec(z[None], env.observation()[None])[0])
+                if env.info()["subtasks"]["d"]:
+                    poured = (step + 1) * env.control_dt
+                    break
+            pulled = env.object_state()[NAMES.index("bowl_y")] - household.USER_EDGE_Y <= household.PULLED
+            print(f"placement {1000 + seed}: poured at {poured} s, closest mouth {100 * closest:.1f} cm, largest tilt "
+                  f"over the bowl {tilt:.0f} deg, bowl pulled {bool(pulled)}, off the table {env.off_table()}",
+                  flush=True)
+    finally:
+        human.close()
+
+
+def dataset(path: str) -> None:
+    with h5py.File(path) as f:
+        o, ep, off = f["observations"][:], f["episode"][:], f["off_table"][:]
+    s = {n: o[:, 7 + i] for i, n in enumerate(NAMES)}
+    held = s["held"] > 0
+    near = np.hypot(s["mouth_dx"], s["mouth_dy"]) <= household.POUR_RADIUS
+    tilted = s["tilt"] >= household.POUR_TILT
+    pour = held & near & tilted & (s["mouth_dz"] >= 0.0)
+    eps = np.unique(ep)
+    free = [e for e in eps if not held[ep == e][0]]
+    moved = np.zeros(len(o), bool)
+    for e in eps:
+        m = ep == e
+        moved[m] = np.hypot(s["bowl_x"][m] - s["bowl_x"][m][0], s["bowl_y"][m] - s["bowl_y"][m][0]) >= 0.10
+    print(f"{path}: grasped {sum(held[ep == e].any() for e in free)} / {len(free)} episodes from the table; held: "
+          f"mouth within 5 cm {100 * near[held].mean():.1f} %, tilted >= 100 deg {100 * tilted[held].mean():.1f} %; "
+          f"pour pairs {pour.sum()} ({sum(pour[ep == e].any() for e in eps)} episodes); bowl moved >= 10 cm "
+          f"{100 * moved.mean():.0f} %; episodes off the table {sum(off[ep == e].max() > 0 for e in eps)} / {len(eps)}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--decoder", action="append", default=[])
+    parser.add_argument("--dataset", action="append", default=[])
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--placements", type=int, default=6)
+    args = parser.parse_args()
+    for path in args.dataset:
+        dataset(path)
+    for path in args.decoder:
+        probe(path, args.seconds, args.placements)
+
+
+if __name__ == "__main__":
+    main()
