@@ -42,7 +42,7 @@ def probe(path: str, seconds: float, placements: int) -> None:
             env.reset(seed=seed, options={"placement": placement, "cup_held": True, "after_ab": True})
             stage, closest, tilt, poured, z = None, np.inf, 0.0, None, np.zeros(dec.latent_dim)
             for step in range(int(seconds / env.control_dt)):
-                s = dict(zip(NAMES, env.object_state(), strict=True))
+                s = env.named_state()
                 h = float(np.hypot(s["mouth_dx"], s["mouth_dy"]))
                 closest = min(closest, h)
                 if h <= household.POUR_RADIUS:
@@ -59,9 +59,8 @@ def probe(path: str, seconds: float, placements: int) -> None:
                 if env.info()["subtasks"]["d"]:
                     poured = (step + 1) * env.control_dt
                     break
-            pulled = env.object_state()[NAMES.index("bowl_y")] - household.USER_EDGE_Y <= household.PULLED
             print(f"placement {1000 + seed}: poured at {poured} s, closest mouth {100 * closest:.1f} cm, largest tilt "
-                  f"over the bowl {tilt:.0f} deg, bowl pulled {bool(pulled)}, off the table {env.off_table()}",
+                  f"over the bowl {tilt:.0f} deg, bowl pulled {env.bowl_pulled()}, off the table {env.off_table()}",
                   flush=True)
     finally:
         human.close()

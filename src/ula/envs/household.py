@@ -215,21 +215,31 @@ class HouseholdEnv(PandaTaskEnv):
         d = self.data
         return bool(np.all(np.abs(d.xpos[self._body["cup"]][:2] - d.xpos[self._body["bin"]][:2]) <= BIN_INNER))
 
-    def pouring(self) -> bool:
+    def named_state(self) -> dict[str, float]:
+        """The current object state by name (:attr:`object_names`)."""
+        return dict(zip(self.object_names, self.object_state(), strict=True))
+
+    def bowl_pulled(self, s: dict[str, float] | None = None) -> bool:
+        """Whether the bowl is in the user's zone now (subtask b; d needs it too). ``s``: :meth:`named_state`, if at hand."""
+        s = self.named_state() if s is None else s
+        return bool(s["bowl_y"] - USER_EDGE_Y <= PULLED)
+
+    def pouring(self, s: dict[str, float] | None = None) -> bool:
         """Whether the held cup pours now: tilted at least :data:`POUR_TILT`, its mouth within :data:`POUR_RADIUS` of
-        the bowl's centre horizontally and above its rim (subtask d, less d's bowl pulled)."""
-        s = dict(zip(self.object_names, self.object_state(), strict=True))
-        return (self.held and s["tilt"] >= POUR_TILT and np.hypot(s["mouth_dx"], s["mouth_dy"]) <= POUR_RADIUS
-                and s["mouth_dz"] >= 0.0)
+        the bowl's centre horizontally and above its rim (subtask d, less d's bowl pulled). ``s``: :meth:`named_state`, if
+        at hand."""
+        s = self.named_state() if s is None else s
+        return bool(self.held and s["tilt"] >= POUR_TILT and np.hypot(s["mouth_dx"], s["mouth_dy"]) <= POUR_RADIUS
+                    and s["mouth_dz"] >= 0.0)
 
     def subtasks_now(self) -> dict[str, bool]:
         """Which subtasks the current state shows (before latching); d needs the bowl pulled now, e needs d done."""
         d = self.data
-        s = dict(zip(self.object_names, self.object_state(), strict=True))
+        s = self.named_state()
         cleared = all(moved >= CLEARED for moved in self.clutter_moved().values())
-        pulled = s["bowl_y"] - USER_EDGE_Y <= PULLED
+        pulled = self.bowl_pulled(s)
         held = self.held
-        poured = pulled and self.pouring()
+        poured = pulled and self.pouring(s)
         cup = d.xpos[self._body["cup"]] - d.xpos[self._body["bin"]]
         speed = float(np.linalg.norm(d.qvel[self._qvel["cup"]:self._qvel["cup"] + 3]))
         dropped = self._done["d"] and not held and self.cup_over_bin() and cup[2] <= BIN_WALL and speed <= RESTING
@@ -290,7 +300,6 @@ class HouseholdCupEnv(HouseholdEnv):
     registry's ``drives``).
     """
 
-    contact_sites = ("bowl", "bin")
     entropy_names = (*HouseholdCarryEnv.entropy_names, "tilt")
     error_names = HouseholdCarryEnv.error_names
     task = TASKS["household-cup"]

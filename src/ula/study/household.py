@@ -76,7 +76,7 @@ class HouseholdCoach:
 
     def __call__(self, goals: Goals) -> Aim:
         env = self.env
-        s = dict(zip(env.object_names, env.object_state(), strict=True))
+        s = env.named_state()
         now = goals.current
         if now is None:
             return Aim(None)
