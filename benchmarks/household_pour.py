@@ -1,6 +1,6 @@
 """Does a household latent space pour? A probe of the decoder, and what its pre-training's rollouts hold.
 
-    python benchmarks/household_pour.py --decoder DECODER.pt [--seconds 60] [--placements 6]
+    python benchmarks/household_pour.py --decoder DECODER.pt [--seconds 60] [--placements 6] [--watch-bowl]
     python benchmarks/household_pour.py --dataset RUN/datasets/ours.h5 [...]
 
 Probe: on ``ula/Household-v0`` with the scene as a trial leaves it after subtasks a and b (reset option
@@ -8,7 +8,9 @@ Probe: on ``ula/Household-v0`` with the scene as a trial leaves it after subtask
 ``ula study run --candidates 25``) follows the study coach's two objectives for d: the mouth 15 cm over the bowl,
 then, within 4 cm of it horizontally, the same tilted to 110 deg. Per placement (seeds 1000, 1001, ...): when d
 latched, the mouth's closest horizontal approach to the bowl's centre, the largest tilt with the mouth within
-5 cm of it, and whether the bowl is still in the pulled zone (d needs it there).
+5 cm of it, and whether the bowl is still in the pulled zone (d needs it there). ``--watch-bowl`` adds the bowl's
+position as it stands at each look to both objectives, so that a look-ahead that moves the bowl costs as much as
+one that misses it by as far (a participant who keeps the cup off the bowl; not the study coach's).
 
 Dataset: per rollout dataset of a household scene, the episodes that grasped the cup (of those starting with it on
 the table), the held pairs with the mouth within 5 cm of the bowl and tilted 100 deg or more, the pairs (episodes)
@@ -32,10 +34,11 @@ NAMES = household.HouseholdEnv.object_names
 MOUTH = ("mouth_dx", "mouth_dy", "mouth_dz")
 
 
-def probe(path: str, seconds: float, placements: int) -> None:
+def probe(path: str, seconds: float, placements: int, watch_bowl: bool = False) -> None:
     dec = decoders.load(path)
     env = envs.make("household").unwrapped
     human = SimulatedHuman(env, dec, HumanConfig(detour=10, max_candidates=25))
+    watch = ("bowl_x", "bowl_y") if watch_bowl else ()
     try:
         for seed in range(placements):
             placement = env.sample_placement(np.random.default_rng(1000 + seed))
@@ -50,11 +53,11 @@ def probe(path: str, seconds: float, placements: int) -> None:
                 want = "over" if h > OVER else "pour"
                 if want != stage:
                     stage = want
-                    human.aim(Objective(MOUTH if want == "over" else (*MOUTH, "tilt"), reach_weight=0.0))
+                    human.aim(Objective((MOUTH if want == "over" else (*MOUTH, "tilt")) + watch, reach_weight=0.0))
                     human.reset()
                     goal = np.array([0.0, 0.0, HIGH] if want == "over" else [0.0, 0.0, HIGH, TILT])
                 if step % 2 == 0:  # a look every two periods, as the study's participants replan
-                    z, _ = human.decide(goal)
+                    z, _ = human.decide(np.concatenate([goal, [s[n] for n in watch]]))
                 env.step(dec(z[None], env.observation()[None])[0])
                 if env.info()["subtasks"]["d"]:
                     poured = (step + 1) * env.control_dt
@@ -92,11 +95,13 @@ def main() -> None:
     parser.add_argument("--dataset", action="append", default=[])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--placements", type=int, default=6)
+    parser.add_argument("--watch-bowl", action="store_true",
+                        help="add the bowl's position as it is at each look to both objectives")
     args = parser.parse_args()
     for path in args.dataset:
         dataset(path)
     for path in args.decoder:
-        probe(path, args.seconds, args.placements)
+        probe(path, args.seconds, args.placements, args.watch_bowl)
 
 
 if __name__ == "__main__":
