@@ -67,7 +67,7 @@ def test_web_view_binds_loopback_only(web_session):
     page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10).read()
     assert b"<html" in page.lower()
     with socket.create_connection(("127.0.0.1", port), timeout=5):
-        pass
+        pass  # the loopback address accepts a plain TCP connection (raises if it does not)
 
 
 def test_a_viewer_closed_mid_session_ends_it_cleanly(web_session):
@@ -172,7 +172,7 @@ class _GatedStick(InputDevice):
         self.go, self.stop = threading.Event(), threading.Event()
 
     def connect(self) -> None:
-        pass
+        pass  # nothing to open: the stick is driven by the test's events
 
     def read(self) -> InputSample:
         u = np.array([0.0, -1.0]) if self.go.is_set() else np.zeros(2)
