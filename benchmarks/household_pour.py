@@ -21,17 +21,17 @@ off the table (the table in docs/method.md, "Teaching the cup's space to pour").
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import h5py
 import numpy as np
 
 from ula import decoders, envs
 from ula.envs import household
-from ula.human import HumanConfig, Objective, SimulatedHuman
-from ula.study.household import HIGH, OVER, TILT
+from ula.human import HumanConfig, SimulatedHuman
+from ula.study.household import pour_aim
 
 NAMES = household.HouseholdEnv.object_names
-MOUTH = ("mouth_dx", "mouth_dy", "mouth_dz")
 
 
 def probe(path: str, seconds: float, placements: int, watch_bowl: bool = False) -> None:
@@ -43,21 +43,17 @@ def probe(path: str, seconds: float, placements: int, watch_bowl: bool = False) 
         for seed in range(placements):
             placement = env.sample_placement(np.random.default_rng(1000 + seed))
             env.reset(seed=seed, options={"placement": placement, "cup_held": True, "after_ab": True})
-            stage, closest, tilt, poured, z = None, np.inf, 0.0, None, np.zeros(dec.latent_dim)
+            closest, tilt, poured, z = np.inf, 0.0, None, np.zeros(dec.latent_dim)
             for step in range(int(seconds / env.control_dt)):
                 s = env.named_state()
                 h = float(np.hypot(s["mouth_dx"], s["mouth_dy"]))
                 closest = min(closest, h)
                 if h <= household.POUR_RADIUS:
                     tilt = max(tilt, float(np.rad2deg(s["tilt"])))
-                want = "over" if h > OVER else "pour"
-                if want != stage:
-                    stage = want
-                    human.aim(Objective((MOUTH if want == "over" else (*MOUTH, "tilt")) + watch, reach_weight=0.0))
-                    human.reset()
-                    goal = np.array([0.0, 0.0, HIGH] if want == "over" else [0.0, 0.0, HIGH, TILT])
+                aim = pour_aim(s)
+                human.aim(dataclasses.replace(aim.objective, entries=aim.objective.entries + watch))
                 if step % 2 == 0:  # a look every two periods, as the study's participants replan
-                    z, _ = human.decide(np.concatenate([goal, [s[n] for n in watch]]))
+                    z, _ = human.decide(np.concatenate([aim.goal, [s[n] for n in watch]]))
                 env.step(dec(z[None], env.observation()[None])[0])
                 if env.info()["subtasks"]["d"]:
                     poured = (step + 1) * env.control_dt

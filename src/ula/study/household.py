@@ -61,6 +61,15 @@ def grasp_space(decoders: Sequence[DecoderFile]) -> int:
     return CARRY if len(decoders) > CARRY and decoders[CARRY].env_id == cup else FIRST
 
 
+def pour_aim(s: dict[str, float]) -> Aim:
+    """Step d for the object state ``s`` (:meth:`HouseholdEnv.named_state`): the cup's mouth :data:`HIGH` above the
+    bowl's rim, then, once within :data:`OVER` of it horizontally, the same with the cup tilted to :data:`TILT`."""
+    mouth = ("mouth_dx", "mouth_dy", "mouth_dz")
+    if np.hypot(s["mouth_dx"], s["mouth_dy"]) > OVER:
+        return Aim(np.array([0.0, 0.0, HIGH]), Objective(mouth, reach_weight=0.0), CARRY, label="over bowl")
+    return Aim(np.array([0.0, 0.0, HIGH, TILT]), Objective((*mouth, "tilt"), reach_weight=0.0), CARRY, label="pour")
+
+
 class HouseholdCoach:
     """The steps of the household task for a latent-action participant (see the module docstring).
 
@@ -101,12 +110,8 @@ class HouseholdCoach:
                        label="grasp")
         if now == "c":
             return Aim(np.array([HIGH]), Objective(("cup_z",), reach_weight=0.0), CARRY, label="lift")
-        mouth = ("mouth_dx", "mouth_dy", "mouth_dz")
         if now == "d":
-            if np.hypot(s["mouth_dx"], s["mouth_dy"]) > OVER:
-                return Aim(np.array([0.0, 0.0, HIGH]), Objective(mouth, reach_weight=0.0), CARRY, label="over bowl")
-            return Aim(np.array([0.0, 0.0, HIGH, TILT]), Objective((*mouth, "tilt"), reach_weight=0.0), CARRY,
-                       label="pour")
+            return pour_aim(s)
         over_bin = np.hypot(s["cup_x"] - s["bin_x"], s["cup_y"] - s["bin_y"]) <= OVER
         return Aim(np.array([s["bin_x"], s["bin_y"], HIGH, 0.0]),
                    Objective(("cup_x", "cup_y", "cup_z", "tilt"), reach_weight=0.0), CARRY,
