@@ -316,6 +316,19 @@ def test_each_registry_entry_agrees_with_its_compiled_model(name):
     env.close()
 
 
+def test_errors_are_shown_in_their_task_s_unit():
+    """Metres in cm, radians as radians (a lid angle is not a length), a user scene's own unit as it is."""
+    from dataclasses import replace
+
+    from ula.envs import registry
+
+    assert registry.task("opening").show(0.0123) == "1.23 cm"
+    assert registry.task("scooping").show(0.4) == "0.400 rad"
+    door = registry.task(str(Path(__file__).parents[1] / "examples" / "scenes" / "door"))
+    assert door.show(0.4) == "0.400 rad"
+    assert replace(door, unit="").show(0.4) == "0.4000" and replace(door, unit="N").show(2) == "2.0000 N"
+
+
 def test_registry_is_read_without_compiling_a_model(monkeypatch):
     """What stages need to know of a task (and of a user scene) comes from the registry, not from a model."""
     from ula import config, pipeline

@@ -167,8 +167,9 @@ def _dispatch(args: argparse.Namespace) -> int:
         path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
         write_json_atomic(path, {"decoder": str(args.decoder), "preset": preset, "eval": to_dict(ecfg),
                                  "machine": provenance.machine(), **result})
-        print(f"final error {result['mean_final_error'] * 100:.2f} +- {result['std_final_error'] * 100:.2f} cm, "
-              f"closest {result['mean_closest_error'] * 100:.2f} cm over {result['n']} episodes -> {path}")
+        show = envs.registry.task(args.env).show
+        print(f"final error {show(result['mean_final_error'])} +- {show(result['std_final_error'])}, "
+              f"closest {show(result['mean_closest_error'])} over {result['n']} episodes -> {path}")
     return 0
 
 

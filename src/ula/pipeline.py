@@ -157,7 +157,7 @@ def train_decoder(config: RunConfig, method: str, dataset_file: Path, path: Path
         result = evaluate_decoder(config.pretrain.env, candidate, ecfg, label=f"select {method} {i}")
         scores.append(result["mean_final_error"])
         candidate_seeds.append(seed)
-        _log(f"candidate {i} (seed {seed}): selection final error {scores[-1] * 100:.2f} cm")
+        _log(f"candidate {i} (seed {seed}): selection final error {registry.task(config.pretrain.env).show(scores[-1])}")
     best = int(np.argmin(scores))
     record = {"chosen": best, "seeds": candidate_seeds, "mean_final_error": scores, "config": to_dict(sel)}
     write_json_atomic(record_path, record)
@@ -273,9 +273,10 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
         "cpu_s": cpu.read(),
     }
     write_json_atomic(out / "results.json", results)
+    show = registry.task(config.pretrain.env).show
     for method in METHODS:
         m = methods[method]
-        _log(f"{method:>7}: final error {m['mean_final_error'] * 100:.2f} +- {m['std_final_error'] * 100:.2f} cm, "
-             f"closest {m['mean_closest_error'] * 100:.2f} cm (n={m['n']})")
+        _log(f"{method:>7}: final error {show(m['mean_final_error'])} +- {show(m['std_final_error'])}, "
+             f"closest {show(m['mean_closest_error'])} (n={m['n']})")
     _log(f"results: {out / 'results.json'} (total {timings['total']} s)")
     return results

@@ -60,6 +60,14 @@ class TaskInfo:
     """Gymnasium id of another task whose scene this one's decoders also drive (same state layout): a latent
     space pre-trained on one phase of that task ("" where none)."""
 
+    def show(self, error: float) -> str:
+        """A state error written in its unit for people: metres in cm, radians in rad, unitless as it is."""
+        if self.unit == "m":
+            return f"{error * 100:.2f} cm"
+        if self.unit == "rad":
+            return f"{error:.3f} rad"
+        return f"{error:.4f}" + (f" {self.unit}" if self.unit else "")
+
     @property
     def qd_limit(self) -> np.ndarray:
         """The action space's bound per joint, rad/s."""
