@@ -103,7 +103,7 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
     TaskInfo("reaching", "ula/Reaching-v0", "ula.envs.reaching:ReachingEnv", latent_dim=1, unit="m",
              error="end-effector to the cup's target", goals=((-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0)),
              coverage_edges=_edges(np.linspace(-0.3, 0.3, 13)),  # the hand along the row; cups at -0.2, 0, 0.2 m
-             reach_weight=5.0, demonstrator=True, comparison="followup"),
+             reach_weight=10.0, demonstrator=True, comparison="followup"),
     # The user study's multi-object task (not in the comparison). Its success is the five latched subtasks in
     # ``info``; the state error is the bowl's y (the user sits at -y), with one goal: the bowl pulled 7 cm into
     # the user's side (subtask b holds from y = -0.15 m).
