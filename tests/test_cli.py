@@ -258,7 +258,7 @@ def test_presets_take_the_reach_weight_of_the_environment_unless_the_file_sets_i
     assert run_config.load_preset("default", "opening", 0).pretrain.reward.distance_weight == 1.0
     assert run_config.load_preset("default", "reaching", 0).pretrain.reward.distance_weight == 10.0
     assert run_config.load_preset("quick", "pouring", 0).pretrain.reward.distance_weight == 5.0
-    assert run_config.load_preset("default", "pushing", 0).pretrain.reward.distance_weight == 5.0
+    assert run_config.load_preset("default", "pushing", 0).pretrain.reward.distance_weight == 10.0
     assert run_config.load_preset("default", "scooping", 0).pretrain.reward.distance_weight == 1.0
     path = tmp_path / "p.json"
     path.write_text(json.dumps({"pretrain": {"reward": {"distance_weight": 2}}}))

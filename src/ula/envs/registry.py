@@ -99,7 +99,7 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
     TaskInfo("pushing", "ula/Pushing-v0", "ula.envs.pushing:PushingEnv", latent_dim=2, unit="m",
              error="ball position", goals=((0.68, 0.0), (0.52, 0.24), (0.52, -0.24)),  # far, left, right
              coverage_edges=_edges(np.linspace(0.3, 0.8, 11)),  # the ball's x over the table in reach
-             reach_weight=5.0, demonstrator=True, comparison="main"),
+             reach_weight=10.0, demonstrator=True, comparison="main"),
     TaskInfo("reaching", "ula/Reaching-v0", "ula.envs.reaching:ReachingEnv", latent_dim=1, unit="m",
              error="end-effector to the cup's target", goals=((-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0)),
              coverage_edges=_edges(np.linspace(-0.3, 0.3, 13)),  # the hand along the row; cups at -0.2, 0, 0.2 m
