@@ -167,9 +167,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
         write_json_atomic(path, {"decoder": str(args.decoder), "preset": preset, "eval": to_dict(ecfg),
                                  "machine": provenance.machine(), **result})
-        show = envs.registry.task(args.env).show
-        print(f"final error {show(result['mean_final_error'])} +- {show(result['std_final_error'])}, "
-              f"closest {show(result['mean_closest_error'])} over {result['n']} episodes -> {path}")
+        print(f"{pipeline.error_summary(args.env, result)} over {result['n']} episodes -> {path}")
     return 0
 
 

@@ -150,6 +150,7 @@ def train_decoder(config: RunConfig, method: str, dataset_file: Path, path: Path
         return path
     ecfg = dataclasses.replace(config.eval, n_placements=sel.n_placements, placement_seed=sel.placement_seed)
     scores, candidate_seeds = [], []
+    show = registry.task(config.pretrain.env).show
     for i in range(sel.candidates):
         seed = seeds.candidate(config.latent.seed, i)
         candidate = _train_one(config, method, seed, dataset_file, path.parent / "candidates" / f"{path.stem}_{i}.pt",
@@ -157,7 +158,7 @@ def train_decoder(config: RunConfig, method: str, dataset_file: Path, path: Path
         result = evaluate_decoder(config.pretrain.env, candidate, ecfg, label=f"select {method} {i}")
         scores.append(result["mean_final_error"])
         candidate_seeds.append(seed)
-        _log(f"candidate {i} (seed {seed}): selection final error {registry.task(config.pretrain.env).show(scores[-1])}")
+        _log(f"candidate {i} (seed {seed}): selection final error {show(scores[-1])}")
     best = int(np.argmin(scores))
     record = {"chosen": best, "seeds": candidate_seeds, "mean_final_error": scores, "config": to_dict(sel)}
     write_json_atomic(record_path, record)
@@ -185,6 +186,13 @@ def _train_one(config: RunConfig, method: str, seed: int, dataset_file: Path, pa
     _log(f"decoder {path}: reconstruction loss {stats['train_loss']:.4f} (normalised units), "
          f"{stats['seconds']:.1f} s")
     return path
+
+
+def error_summary(env_name: str, result: dict[str, Any]) -> str:
+    """An evaluation's mean final error +- its spread and mean closest error, in the task's unit, for people."""
+    show = registry.task(env_name).show
+    return (f"final error {show(result['mean_final_error'])} +- {show(result['std_final_error'])}, "
+            f"closest {show(result['mean_closest_error'])}")
 
 
 def evaluate_decoder(env_name: str, decoder_path: Path, config: EvalConfig, label: str = "eval", workers: int = 1,
@@ -273,10 +281,7 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
         "cpu_s": cpu.read(),
     }
     write_json_atomic(out / "results.json", results)
-    show = registry.task(config.pretrain.env).show
     for method in METHODS:
-        m = methods[method]
-        _log(f"{method:>7}: final error {show(m['mean_final_error'])} +- {show(m['std_final_error'])}, "
-             f"closest {show(m['mean_closest_error'])} (n={m['n']})")
+        _log(f"{method:>7}: {error_summary(config.pretrain.env, methods[method])} (n={methods[method]['n']})")
     _log(f"results: {out / 'results.json'} (total {timings['total']} s)")
     return results
