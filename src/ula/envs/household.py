@@ -232,10 +232,11 @@ class HouseholdEnv(PandaTaskEnv):
         return bool(self.held and s["tilt"] >= POUR_TILT and np.hypot(s["mouth_dx"], s["mouth_dy"]) <= POUR_RADIUS
                     and s["mouth_dz"] >= 0.0)
 
-    def subtasks_now(self) -> dict[str, bool]:
-        """Which subtasks the current state shows (before latching); d needs the bowl pulled now, e needs d done."""
+    def subtasks_now(self, s: dict[str, float] | None = None) -> dict[str, bool]:
+        """Which subtasks the current state shows (before latching); d needs the bowl pulled now, e needs d done.
+        ``s``: :meth:`named_state`, if at hand."""
         d = self.data
-        s = self.named_state()
+        s = self.named_state() if s is None else s
         cleared = all(moved >= CLEARED for moved in self.clutter_moved().values())
         pulled = self.bowl_pulled(s)
         held = self.held
@@ -246,7 +247,11 @@ class HouseholdEnv(PandaTaskEnv):
         return {"a": cleared, "b": pulled, "c": held and s["cup_z"] >= LIFTED, "d": poured, "e": dropped}
 
     def info(self) -> dict[str, Any]:
-        for key, now in self.subtasks_now().items():
+        return self._latched_info(self.named_state())
+
+    def _latched_info(self, s: dict[str, float]) -> dict[str, Any]:
+        """:meth:`info` for the named state ``s``, latching the subtasks it shows."""
+        for key, now in self.subtasks_now(s).items():
             self._done[key] = self._done[key] or bool(now)
         return {**super().info(), "subtasks": dict(self._done), "success": all(self._done.values())}
 
@@ -328,8 +333,9 @@ class HouseholdCupEnv(HouseholdEnv):
         return super().apply_command(action)
 
     def info(self) -> dict[str, Any]:
-        self.poured = self.poured or self.pouring()
-        return super().info()
+        s = self.named_state()
+        self.poured = self.poured or self.pouring(s)
+        return self._latched_info(s)
 
     def ee_to_object(self, data: mujoco.MjData | None = None) -> float:
         """The reach term's distance for ``data`` (default: the env's own), its last leg chosen by this episode's
