@@ -1,11 +1,12 @@
 """Does a household latent space pour? A probe of the decoder, and what its pre-training's rollouts hold.
 
     python benchmarks/household_pour.py --decoder DECODER.pt [--seconds 60] [--placements 6] [--watch-bowl]
+        [--candidates N]
     python benchmarks/household_pour.py --dataset RUN/datasets/ours.h5 [...]
 
 Probe: on ``ula/Household-v0`` with the scene as a trial leaves it after subtasks a and b (reset option
 ``after_ab``) and the cup held at the home pose, the two-stroke simulated human (5 x 5 held inputs per look, as
-``ula study run --candidates 25``) follows the study coach's two objectives for d: the mouth 15 cm over the bowl,
+``ula study run --candidates 25``; ``--candidates 121``: the evaluation's full 11 x 11 grid) follows the study coach's two objectives for d: the mouth 15 cm over the bowl,
 then, within 4 cm of it horizontally, the same tilted to 110 deg. Per placement (seeds 1000, 1001, ...): when d
 latched, the mouth's closest horizontal approach to the bowl's centre, the largest tilt with the mouth within
 5 cm of it, and whether the bowl is still in the pulled zone (d needs it there). ``--watch-bowl`` adds the bowl's
@@ -34,10 +35,10 @@ from ula.study.household import pour_aim
 NAMES = household.HouseholdEnv.object_names
 
 
-def probe(path: str, seconds: float, placements: int, watch_bowl: bool = False) -> None:
+def probe(path: str, seconds: float, placements: int, watch_bowl: bool = False, candidates: int = 25) -> None:
     dec = decoders.load(path)
     env = envs.make("household").unwrapped
-    human = SimulatedHuman(env, dec, HumanConfig(detour=10, max_candidates=25))
+    human = SimulatedHuman(env, dec, HumanConfig(detour=10, max_candidates=candidates))
     watch = ("bowl_x", "bowl_y") if watch_bowl else ()
     try:
         for seed in range(placements):
@@ -93,11 +94,13 @@ def main() -> None:
     parser.add_argument("--placements", type=int, default=6)
     parser.add_argument("--watch-bowl", action="store_true",
                         help="add the bowl's position as it is at each look to both objectives")
+    parser.add_argument("--candidates", type=int, default=25,
+                        help="held inputs weighed per look (the grid shrinks to fit; 121: the full 11 x 11)")
     args = parser.parse_args()
     for path in args.dataset:
         dataset(path)
     for path in args.decoder:
-        probe(path, args.seconds, args.placements, args.watch_bowl)
+        probe(path, args.seconds, args.placements, args.watch_bowl, args.candidates)
 
 
 if __name__ == "__main__":
