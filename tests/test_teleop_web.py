@@ -155,8 +155,8 @@ def _chromium() -> str | None:
 
 @pytest.fixture
 def chromium_exe() -> str:
-    """Path of a Chromium to drive; the test skips, saying how to install one, where there is none (CI installs
-    it, see .ci/run)."""
+    """Path of a Chromium to drive; the test skips, saying how to install one, where there is none (.ci/run
+    installs none: a fresh machine has only Python, pip and gcc)."""
     exe = _chromium()
     if exe is None:
         pytest.skip("chromium is not installed (Debian: apt-get install -y chromium)")
