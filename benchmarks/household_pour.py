@@ -11,7 +11,8 @@ coach's two objectives for d: the mouth 15 cm over the bowl, then, within 4 cm o
 tilted to 110 deg. Per placement (seeds 1000, 1001, ...): when d latched, the mouth's closest horizontal
 approach to the bowl's centre, the largest tilt with the mouth within 5 cm of it, and whether the bowl is still
 in the pulled zone (d needs it there). ``--watch-bowl`` adds the bowl's position as it stands at each look to
-both objectives, so that a look-ahead that moves the bowl costs as much as one that misses it by as far (a participant who keeps the cup off the bowl; not the study coach's).
+both objectives, so that a look-ahead that moves the bowl costs as much as one that misses it by as far (a
+participant who keeps the cup off the bowl; not the study coach's).
 
 Dataset: per rollout dataset of a household scene, the episodes that grasped the cup (of those starting with it on
 the table), the held pairs with the mouth within 5 cm of the bowl and tilted 100 deg or more, the pairs (episodes)
