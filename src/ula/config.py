@@ -3,7 +3,8 @@
 A preset is a name (``default``, ``quick``) or the path of a JSON file that names a base preset and
 overrides fields, e.g. ``{"base": "default", "pretrain": {"total_steps": 80000}, "eval": {"n_placements": 20}}``.
 Unknown fields and values of the wrong type are rejected with the field's name. The environment sets the weight
-of its reward's reach term (``TaskInfo.reach_weight``, :mod:`ula.envs.registry`) unless the preset file does.
+of its reward's reach term (``TaskInfo.reach_weight``, :mod:`ula.envs.registry`) and, where it has its own,
+whether its rollouts take mean actions (``TaskInfo.deterministic_rollouts``), unless the preset file does.
 """
 
 from __future__ import annotations
@@ -133,9 +134,14 @@ def load_preset(preset: str, env: str, seed: int) -> RunConfig:
 
 
 def _scene_defaults(config: RunConfig, env: str) -> RunConfig:
-    """``config`` with the settings the scene owns: the weight of its reward's reach term."""
-    reward = dataclasses.replace(config.pretrain.reward, distance_weight=registry.task(env).reach_weight)
-    return dataclasses.replace(config, pretrain=dataclasses.replace(config.pretrain, reward=reward))
+    """``config`` with the settings the scene owns: the weight of its reward's reach term and, if it has its own,
+    whether its rollouts take mean actions."""
+    task = registry.task(env)
+    reward = dataclasses.replace(config.pretrain.reward, distance_weight=task.reach_weight)
+    rollout = config.rollout
+    if task.deterministic_rollouts is not None:
+        rollout = dataclasses.replace(rollout, deterministic=task.deterministic_rollouts)
+    return dataclasses.replace(config, pretrain=dataclasses.replace(config.pretrain, reward=reward), rollout=rollout)
 
 
 def to_dict(config: Any) -> dict[str, Any]:

@@ -50,6 +50,10 @@ class TaskInfo:
     which the presets take unless they set it. Tasks whose entropy term rewards moving the hand anywhere (the
     hand's own position in Reaching, the cup's mouth in Pouring), or where the hand must stay at a small object
     to move it (the ball in Pushing), need a stronger pull back to the objects (docs/method.md)."""
+    deterministic_rollouts: bool | None = None
+    """Whether this task's dataset takes SAC's mean actions (``rollout.deterministic``), which the presets take
+    unless they set it; None: the preset's. Reaching samples them: its "object" is the hand itself, and rollouts of
+    mean actions can pass a cup a few centimetres off in every episode (docs/method.md)."""
     demonstrator: bool = False
     """Whether scripted demonstrators exist (``ula.demos.tasks.SCRIPTS[name]``)."""
     comparison: str = ""
@@ -103,7 +107,7 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
     TaskInfo("reaching", "ula/Reaching-v0", "ula.envs.reaching:ReachingEnv", latent_dim=1, unit="m",
              error="end-effector to the cup's target", goals=((-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0)),
              coverage_edges=_edges(np.linspace(-0.3, 0.3, 13)),  # the hand along the row; cups at -0.2, 0, 0.2 m
-             reach_weight=10.0, demonstrator=True, comparison="followup"),
+             reach_weight=10.0, deterministic_rollouts=False, demonstrator=True, comparison="followup"),
     # The user study's multi-object task (not in the comparison). Its success is the five latched subtasks in
     # ``info``; the state error is the bowl's y (the user sits at -y), with one goal: the bowl pulled 7 cm into
     # the user's side (subtask b holds from y = -0.15 m).
