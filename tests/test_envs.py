@@ -339,11 +339,12 @@ def test_registry_is_read_without_compiling_a_model(monkeypatch):
 
     monkeypatch.setattr(mujoco.MjModel, "from_xml_path", refuse)
     door = Path(__file__).parents[1] / "examples" / "scenes" / "door"
+    own = config.PRESETS["default"]().rollout.deterministic  # what a task without its own setting takes
     for name in (*envs.TASKS, str(door)):
         task = registry.task(name)
         preset = config.load_preset("default", name, 0)
         assert preset.pretrain.reward.distance_weight == task.reach_weight
-        assert preset.rollout.deterministic == (True if task.deterministic_rollouts is None
+        assert preset.rollout.deterministic == (own if task.deterministic_rollouts is None
                                                 else task.deterministic_rollouts)
         np.testing.assert_array_equal(pipeline.coverage_edges(name), task.coverage_edges)
     assert registry.task(str(door)).unit == "rad" and registry.task("ula/Pushing-v0").latent_dim == 2
