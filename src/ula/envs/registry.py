@@ -52,8 +52,9 @@ class TaskInfo:
     to move it (the ball in Pushing), need a stronger pull back to the objects (docs/method.md)."""
     deterministic_rollouts: bool | None = None
     """Whether this task's dataset takes SAC's mean actions (``rollout.deterministic``), which the presets take
-    unless they set it; None: the preset's. Reaching samples them: its "object" is the hand itself, and rollouts of
-    mean actions can pass a cup a few centimetres off in every episode (docs/method.md)."""
+    unless they set it; None: the preset's. Reaching and Pouring sample them: Reaching's "object" is the hand itself,
+    and rollouts of mean actions can pass a cup a few centimetres off in every episode; Pouring's cup is welded to
+    the hand (docs/method.md)."""
     demonstrator: bool = False
     """Whether scripted demonstrators exist (``ula.demos.tasks.SCRIPTS[name]``)."""
     comparison: str = ""
@@ -94,7 +95,7 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
              # mouth is 3 cm below its base (tilt arccos(-0.3) = 107 deg).
              goals=((-0.03, 0.0, 0.0, 0.08),),
              coverage_edges=_edges(np.linspace(-0.10, 0.10, 9)),  # lip height, upside down to upright
-             reach_weight=5.0, demonstrator=True, comparison="main"),
+             reach_weight=5.0, deterministic_rollouts=False, demonstrator=True, comparison="main"),
     TaskInfo("scooping", "ula/Scooping-v0", "ula.envs.scooping:ScoopingEnv", latent_dim=1, unit="rad",
              error="lid angle", goals=((0.4,), (0.8,), (1.2,)),
              starts=({"lid_angle": 0.0}, {"lid_angle": 0.9}),  # closed and about half open
