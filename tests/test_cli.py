@@ -265,16 +265,17 @@ def test_presets_take_the_reach_weight_of_the_environment_unless_the_file_sets_i
     assert run_config.load_preset(str(path), "reaching", 0).pretrain.reward.distance_weight == 2.0
 
 
-def test_reaching_and_pouring_sample_their_rollouts_in_every_preset_unless_the_file_says_otherwise(tmp_path):
+def test_reaching_pouring_and_pushing_sample_their_rollouts_in_every_preset_unless_the_file_says_otherwise(tmp_path):
     for preset in ("default", "reproduce", "quick"):
-        for task in ("reaching", "pouring"):
+        for task in ("reaching", "pouring", "pushing"):
             assert run_config.load_preset(preset, task, 0).rollout.deterministic is False
     assert run_config.load_preset("default", "opening", 0).rollout.deterministic is True  # the preset's own
     assert run_config.load_preset("quick", "opening", 0).rollout.deterministic is False
     path = tmp_path / "p.json"
     path.write_text(json.dumps({"rollout": {"deterministic": True}}))
     assert run_config.load_preset(str(path), "reaching", 0).rollout.deterministic is True
-    assert run_config.load_preset(str(path), "pouring", 0).rollout.deterministic is True
+    for task in ("pouring", "pushing"):
+        assert run_config.load_preset(str(path), task, 0).rollout.deterministic is True
 
 
 def test_preset_file_overrides_and_coerces(tmp_path):

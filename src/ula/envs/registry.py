@@ -52,9 +52,9 @@ class TaskInfo:
     to move it (the ball in Pushing), need a stronger pull back to the objects (docs/method.md)."""
     deterministic_rollouts: bool | None = None
     """Whether this task's dataset takes SAC's mean actions (``rollout.deterministic``), which the presets take
-    unless they set it; None: the preset's. Reaching and Pouring sample them: Reaching's "object" is the hand itself,
-    and rollouts of mean actions can pass a cup a few centimetres off in every episode; Pouring's cup is welded to
-    the hand (docs/method.md)."""
+    unless they set it; None: the preset's. Reaching, Pouring and Pushing sample them: Reaching's "object" is the hand
+    itself, and rollouts of mean actions can pass a cup a few centimetres off in every episode; Pouring's cup is
+    welded to the hand; sampling moves Pushing's ball in more of the steps (docs/method.md)."""
     demonstrator: bool = False
     """Whether scripted demonstrators exist (``ula.demos.tasks.SCRIPTS[name]``)."""
     comparison: str = ""
@@ -104,7 +104,7 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
     TaskInfo("pushing", "ula/Pushing-v0", "ula.envs.pushing:PushingEnv", latent_dim=2, unit="m",
              error="ball position", goals=((0.68, 0.0), (0.52, 0.24), (0.52, -0.24)),  # far, left, right
              coverage_edges=_edges(np.linspace(0.3, 0.8, 11)),  # the ball's x over the table in reach
-             reach_weight=10.0, demonstrator=True, comparison="main"),
+             reach_weight=10.0, deterministic_rollouts=False, demonstrator=True, comparison="main"),
     TaskInfo("reaching", "ula/Reaching-v0", "ula.envs.reaching:ReachingEnv", latent_dim=1, unit="m",
              error="end-effector to the cup's target", goals=((-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0)),
              coverage_edges=_edges(np.linspace(-0.3, 0.3, 13)),  # the hand along the row; cups at -0.2, 0, 0.2 m
