@@ -164,23 +164,25 @@ def _group_gone(pgid: int, within: float) -> bool:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_the_ablation_worker_dies_with_its_run(tmp_path, sig):
     """SIGTERM or kill -9 to the ``ula run`` process alone: its worker stops too, so nothing is left writing
-    into the run directory when it is taken up again."""
+    into the run directory when it is taken up again; after SIGTERM the run's one line is the last on stderr, with
+    no warning of a semaphore the stopped worker held (its progress bars once took a multiprocessing lock)."""
     preset = tmp_path / "longer.json"
     preset.write_text(json.dumps({"base": "quick", "pretrain": {"total_steps": 4800}}))
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "ula.cli", "run", "opening", "--preset", str(preset), "--out",
                              str(out)], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
+    log = out / "ablation.log"
     deadline = time.time() + 120
-    while not (out / "ablation.log").exists() and time.time() < deadline:
-        time.sleep(0.1)
+    while not (log.exists() and "coverage of" in log.read_text()) and time.time() < deadline:
+        time.sleep(0.1)  # the worker is past its first progress bar
     time.sleep(1.0)
     os.kill(proc.pid, sig)  # the main process only
     _, stderr = proc.communicate(timeout=60)
     assert _group_gone(proc.pid, within=10), "a worker outlived its run"
     if sig == signal.SIGTERM:
         assert proc.returncode == 143 and stderr.strip().splitlines()[-1].startswith("ula: stopped (SIGTERM)")
-        assert "Traceback" not in stderr, stderr
+        assert "Traceback" not in stderr and "leaked" not in stderr, stderr
 
 
 def test_eval_subcommand(quick_run, tmp_path, cli):

@@ -31,6 +31,14 @@ def worker_init() -> None:
         if parent is not None and os.getppid() != parent.pid:  # the parent died before the request was made
             os._exit(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import threading
+
     import torch
+    from tqdm import tqdm
+
+    # tqdm's default lock holds a multiprocessing semaphore, which a worker stopped by its pool cannot release: the
+    # resource tracker would then warn about it on stderr after the run's last line. A worker's bars need no
+    # cross-process lock.
+    tqdm.set_lock(threading.RLock())
 
     torch.set_num_threads(1)  # small networks: threads only contend with the other workers
