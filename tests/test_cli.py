@@ -275,8 +275,7 @@ def test_reaching_pouring_and_pushing_sample_their_rollouts_in_every_preset_unle
     assert run_config.load_preset("quick", "opening", 0).rollout.deterministic is False
     path = tmp_path / "p.json"
     path.write_text(json.dumps({"rollout": {"deterministic": True}}))
-    assert run_config.load_preset(str(path), "reaching", 0).rollout.deterministic is True
-    for task in ("pouring", "pushing"):
+    for task in ("reaching", "pouring", "pushing"):
         assert run_config.load_preset(str(path), task, 0).rollout.deterministic is True
 
 

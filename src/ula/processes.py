@@ -13,6 +13,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 
 _PR_SET_PDEATHSIG = 1
 
@@ -31,8 +32,6 @@ def worker_init() -> None:
         if parent is not None and os.getppid() != parent.pid:  # the parent died before the request was made
             os._exit(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import threading
-
     import torch
     from tqdm import tqdm
 
