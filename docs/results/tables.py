@@ -44,7 +44,7 @@ def seeds_text(seeds: list[int]) -> str:
 
 def env_table(runs: dict[str, dict[int, dict]]) -> list[str]:
     lines = [("| env | seeds | ours: mean final error (per seed) | within 2 cm (0.02 rad) | ablation | ours / ablation "
-             "| dataset steps moving the object, ours / random | wall time per run (runs sharing the 2 cores) |"),
+             "| dataset steps moving the object, ours / random | wall time per run, alone on 2 cores |"),
              "|---|---|---|---|---|---|---|---|"]
     for env, label in LABEL.items():
         if env not in runs:
