@@ -16,8 +16,10 @@
       <geom name="door_post" type="box" size="0.015 0.015 0.12" pos="0.02 0.02 0.12" material="door_wood"/>
       <geom name="door_stop" type="box" size="0.01 0.12 0.005" pos="0.02 -0.12 0.005" material="door_wood"/>
       <body name="door" pos="0 0 0">
+        <!-- Stiff limits (0.008 s, twice the 4 ms step): MuJoCo's default lets a pushing hand swing the closed
+             door 0.1 rad through its frame. -->
         <joint name="door" type="hinge" axis="0 0 -1" range="0 1.5" damping="0.5" frictionloss="0.1"
-               armature="0.01"/>
+               solreflimit="0.008 1" solimplimit="0.99 0.999 0.001" armature="0.01"/>
         <geom name="door_panel" type="box" size="0.006 0.115 0.1" pos="0 -0.12 0.115" material="door_wood"
               mass="0.5"/>
         <geom name="door_bar" type="capsule" fromto="-0.05 -0.2 0.11 -0.05 -0.12 0.11" size="0.008"

@@ -32,9 +32,11 @@
       <body name="lid" pos="0.2 0 0.105">
         <!-- Friction loss 0.4 N m against a gravity torque of at most 0.17 N m; the stiff friction solver
              settings (0.008 s, the stiffest a 4 ms step allows) keep the lid from creeping shut
-             (< 2 mrad in 5 s). -->
+             (< 2 mrad in 5 s). The limits are as stiff (MuJoCo's default lets a pressing hand sink the closed lid
+             0.15 rad into its box). -->
         <joint name="lid" type="hinge" axis="0 1 0" range="0 1.9" damping="0.05" frictionloss="0.4"
-               solreffriction="0.008 1" solimpfriction="0.998 0.9995 0.001" armature="0.002"/>
+               solreffriction="0.008 1" solimpfriction="0.998 0.9995 0.001"
+               solreflimit="0.008 1" solimplimit="0.99 0.999 0.001" armature="0.002"/>
         <geom name="lid" type="box" size="0.1175 0.135 0.005" pos="-0.1175 0 0" material="lid" mass="0.15"/>
         <site name="lid_edge" pos="-0.235 0 0" size="0.01" rgba="0 0.8 0 0.4"/>
       </body>
