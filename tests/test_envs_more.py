@@ -1,8 +1,10 @@
-"""Pouring, Scooping, Pushing and Reaching: interface, placements, goals, start options and task geometry."""
+"""Pouring, Scooping, Pushing and Reaching (and the door scene's hinge): interface, placements, goals, start options
+and task geometry."""
 
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -146,6 +148,24 @@ def test_scooping_lid_option_is_honoured_clipped_and_the_lid_holds_its_angle():
     angles = np.array([env.reset(seed=s)[0][7] for s in range(40)])
     assert 0.1 < np.mean(angles == 0.0) < 0.6 and np.ptp(angles) > 1.0
     assert all(0.0 < g[0] < scooping.LID_RANGE for g in env.unwrapped.goals())
+    env.close()
+
+
+@pytest.mark.parametrize(("name", "joint", "closed"), [
+    ("scooping", "lid", {"lid_angle": 0.0}),
+    (str(Path(__file__).parents[1] / "examples" / "scenes" / "door"), "door", {"door": 0.0})])
+def test_a_closed_hinge_does_not_give_way_when_pushed_shut(name, joint, closed):
+    # The lid and the door rest on their joint limits (no contacts with the box or the frame): a hand pressing them
+    # shut must not sink them past closed, which the entropy term would reward as novelty. With MuJoCo's default
+    # limit 10 N m sank the lid 0.048 rad and the door 0.011.
+    env = envs.make(name)
+    model, data = env.unwrapped.model, env.unwrapped.data
+    jnt = model.joint(joint).id
+    env.reset(seed=0, options={**closed, "q": robot.HOME_Q})
+    assert data.qpos[model.jnt_qposadr[jnt]] == 0.0
+    data.qfrc_applied[model.jnt_dofadr[jnt]] = -10.0  # N m toward closed
+    angles = [env.step(np.zeros(7))[0][7] for _ in range(20)]
+    assert min(angles) > -2e-3
     env.close()
 
 
