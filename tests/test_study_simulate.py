@@ -69,7 +69,7 @@ def test_an_interrupted_trial_is_not_taken_for_a_finished_one(tmp_path, monkeypa
 
 
 def test_study_runs_in_the_designs_order_reproducibly_and_resumes(tmp_path):
-    study = SimulatedStudy(env="opening", design=StudyDesign(participants=2, trials=1, trial_s=4))
+    study = SimulatedStudy(env="opening", design=StudyDesign(participants=2, trials=1, trial_s=2))
     logs = run_study(study, tmp_path / "a", progress=lambda _: None)
     assert [p.relative_to(tmp_path / "a").as_posix() for p in logs] == [
         "logs/P01/01-ours-1.jsonl", "logs/P01/02-end-effector-1.jsonl",
@@ -87,7 +87,7 @@ def test_study_runs_in_the_designs_order_reproducibly_and_resumes(tmp_path):
     with pytest.raises(ConfigError, match="other settings"):
         run_study(SimulatedStudy(env="opening", seed=1, design=study.design), tmp_path / "a")
     trials = analyze.trial_results(logs)
-    assert [t.total_time for t in trials] == [pytest.approx(4.0)] * 4  # 4 s each, none finished
+    assert [t.total_time for t in trials] == [pytest.approx(2.0)] * 4  # 2 s each, none finished
     assert not any(t.completed for t in trials)
 
 

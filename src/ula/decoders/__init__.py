@@ -2,8 +2,10 @@
 one per task of the paper's comparison, so ``ula teleop TASK`` drives the arm right after install (Household has
 none yet).
 
-Each is the ``ours`` decoder of seed 0 of the ``default`` preset (``ula run TASK --seed 0``), copied from
-``docs/results/default/TASK_s0/ours.pt``; how well each does is in that folder's README. User scenes have none.
+Each is the ``ours`` decoder of the ``default`` preset's committed run (``docs/results/default/TASK_sN``) with the
+lowest mean final error over its evaluation, copied from that folder's ``ours.pt``. It was chosen on the evaluation
+placements, so its own figures flatter it; the mean over the seeds in the README is the fair estimate. User scenes
+have none.
 """
 
 from __future__ import annotations
