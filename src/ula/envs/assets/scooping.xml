@@ -32,8 +32,8 @@
       <body name="lid" pos="0.2 0 0.105">
         <!-- Friction loss 0.4 N m against a gravity torque of at most 0.17 N m; the stiff friction solver
              settings (0.008 s, the stiffest a 4 ms step allows) keep the lid from creeping shut
-             (< 2 mrad in 5 s). The limits are as stiff (MuJoCo's default lets a pressing hand sink the closed lid
-             0.15 rad into its box). -->
+             (< 2 mrad in 5 s). The joint limits are stiff too (MuJoCo's default let a pressing hand sink the closed
+             lid 0.15 rad into its box). -->
         <joint name="lid" type="hinge" axis="0 1 0" range="0 1.9" damping="0.05" frictionloss="0.4"
                solreffriction="0.008 1" solimpfriction="0.998 0.9995 0.001"
                solreflimit="0.008 1" solimplimit="0.99 0.999 0.001" armature="0.002"/>
