@@ -202,6 +202,30 @@ def test_cup_env_reach_term_turns_to_the_bin_once_the_cup_has_poured():
     env.close()
 
 
+def cup_touches_bowl(base) -> bool:
+    mujoco.mj_forward(base.model, base.data)
+    pair = {base.model.body("cup").id, base.model.body("bowl").id}
+    body = base.model.geom_bodyid
+    return any({body[c.geom1], body[c.geom2]} == pair for c in base.data.contact[:base.data.ncon])
+
+
+def test_the_pour_point_keeps_the_cup_clear_of_the_bowl_upright_and_tilted(env):
+    """With the mouth at the pour point, anywhere within the pour's radius, the cup touches nothing of the bowl
+    from upright to past the pour's tilt (lower, the upright cup stands in the bowl's wall); the evaluation goals
+    of the cup's spaces are that point."""
+    base = env.unwrapped
+    env.reset(seed=0)
+    assert not cup_touches_bowl(base)
+    for dx in (-0.04, 0.0, 0.04):
+        for tilt in np.deg2rad([0.0, 30.0, 60.0, 90.0, 110.0]):
+            set_free(base, "cup", *pour_pose(base, tilt, household.POUR_AT + [dx, 0.0, 0.0]))
+            assert not cup_touches_bowl(base), (dx, np.rad2deg(tilt))
+    set_free(base, "cup", *pour_pose(base, 0.0, household.POUR_AT - [0.0, 0.0, 0.10]))  # the check can fail
+    assert cup_touches_bowl(base)
+    for name in ("household-carry", "household-cup"):
+        assert envs.TASKS[name].goals == (tuple(household.POUR_AT),)
+
+
 def test_closing_away_from_the_cup_then_touching_it_does_not_grasp(env):
     base = env.unwrapped
     env.reset(seed=1, options={"gripper_open": False})

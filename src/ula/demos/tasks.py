@@ -419,7 +419,7 @@ class HouseholdScript(Script):
         if not self._done("d"):
             bowl = self._site("bowl")  # where the bowl is when the pour begins, kept if the hand nudges it
             yield Phase("cup over the bowl", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
-            yield Phase("pour", lambda: pose(bowl + 0.15 * UP, self.TILT), max_steps=120,
+            yield Phase("pour", lambda: pose(bowl + household.POUR_AT, self.TILT), max_steps=120,
                         done=lambda: self._done("d"))
             yield Phase("set upright", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
         bin_top = self._site("bin")  # e

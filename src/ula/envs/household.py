@@ -31,7 +31,10 @@ POUR_RADIUS = 0.05  # m, horizontal distance of the mouth from the bowl's centre
 RESTING = 0.05  # m/s: the cup rests in the bin when slower than this
 SHIFT = 0.13  # m a cube is pushed to clear it (a needs CLEARED): by the script, the study coach, HouseholdCupEnv
 PULLED_Y = USER_EDGE_Y + PULLED - 0.04  # m: the bowl's y once pulled (b's line + 4 cm): the same three
-POUR_AT = np.array([0.0, 0.0, 0.05])  # m from the bowl's rim centre at the reset: household-cup's reach term
+POUR_AT = np.array([0.0, 0.0, 0.15])
+"""m from the bowl's rim centre where the cup's mouth is held to pour: household-cup's reach term (from where the
+bowl stood at the reset), its evaluation goal, the study coach's step d, the End-Effector script. The cup is 10 cm
+tall: with the mouth lower, the upright cup's base, the hand and the wrist hit the bowl and push it away."""
 DROP_AT = np.array([0.0, 0.0, 0.05])  # m from the bin's wall top centre: household-cup's reach term
 SUBTASKS = {"a": "clutter cleared", "b": "bowl pulled", "c": "cup lifted", "d": "poured", "e": "cup dropped in bin"}
 
@@ -298,7 +301,7 @@ class HouseholdCupEnv(HouseholdEnv):
     mouth relative to the bowl's rim). The reach term is the distance along the task's chain hand -> cup -> bowl
     -> bin: the fingertip centre's distance to the cup's grasp site while the cup is not held (so the grasp changes
     the term by at most the grasp radius), plus the cup's mouth's distance to :data:`POUR_AT` over the bowl's
-    rim where the bowl stood at the reset (5 cm over it, the task's goal) until the held cup has poured in this
+    rim where the bowl stood at the reset (15 cm over it, the task's goal) until the held cup has poured in this
     episode (:meth:`HouseholdEnv.pouring`, latched at each ``info()``), and from then on the cup's base's distance
     to :data:`DROP_AT` (5 cm over the bin's walls). With the mouth held near a fixed point over the bowl, what is
     left to vary is the cup's base about it: the tilt. A goal that is the nearer of the bowl and the bin let the

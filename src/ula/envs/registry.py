@@ -117,15 +117,16 @@ TASKS: dict[str, TaskInfo] = {t.name: t for t in (
              coverage_edges=_edges(np.linspace(-0.30, 0.10, 9)),  # the bowl's y: 5 cm from the user's side out
              reach_weight=5.0),
     # Household's second latent space: pre-trained with the cup in the hand, for carrying, pouring and dropping.
-    # The state error is the cup's mouth relative to the bowl's rim, with one goal: 5 cm above its centre.
+    # The state error is the cup's mouth relative to the bowl's rim, with one goal: the pour point 15 cm above its
+    # centre (ula.envs.household.POUR_AT).
     TaskInfo("household-carry", "ula/HouseholdCarry-v0", "ula.envs.household:HouseholdCarryEnv", latent_dim=2,
-             unit="m", error="cup mouth relative to the bowl's rim", goals=((0.0, 0.0, 0.05),),
+             unit="m", error="cup mouth relative to the bowl's rim", goals=((0.0, 0.0, 0.15),),
              coverage_edges=_edges(np.linspace(-0.40, 0.40, 9)),  # the mouth's x offset from the bowl, 10 cm bins
              reach_weight=5.0, drives="ula/Household-v0"),
     # Household's cup from the table to the bin, the grasp included (the gripper closes by itself at the grasp
     # in pre-training); the state error and goal are household-carry's.
     TaskInfo("household-cup", "ula/HouseholdCup-v0", "ula.envs.household:HouseholdCupEnv", latent_dim=2,
-             unit="m", error="cup mouth relative to the bowl's rim", goals=((0.0, 0.0, 0.05),),
+             unit="m", error="cup mouth relative to the bowl's rim", goals=((0.0, 0.0, 0.15),),
              coverage_edges=_edges(np.linspace(-0.40, 0.40, 9)), reach_weight=5.0, drives="ula/Household-v0"),
 )}
 """The built-in tasks, in the paper's order."""

@@ -12,8 +12,8 @@ b. the bowl's y to 4 cm past subtask b's line, the hand at the bowl (first space
 c. with the cup not in the hand: the fingertips to the cup's grasp site in the grasp space (the objective has no
    object entries; gripper opened first), the gripper pressed closed once they are within :data:`GRASP_AT` of it;
    with the cup in the hand: the second space, the cup's base 15 cm above the table;
-d. the cup's mouth 15 cm above the bowl's rim, then, once within :data:`OVER` of it horizontally, the same with the
-   cup tilted to 110 deg (the pour needs 100 deg);
+d. the cup's mouth at the pour point, 15 cm above the bowl's rim, then, once within :data:`OVER` of it
+   horizontally, the same with the cup tilted to 110 deg (the pour needs 100 deg);
 e. the cup's base 15 cm above the bin's centre and upright, the gripper pressed open once within :data:`OVER` of it
    horizontally; while the let-go cup falls, nothing.
 
@@ -44,7 +44,7 @@ pour counts within 5 cm), and of the cup from the bin's centre at which they let
 CLEAR = household.SHIFT
 """m a clutter cube is pushed (subtask a needs :data:`ula.envs.household.CLEARED`)."""
 HIGH = 0.15
-"""m: the held cup's height for carrying (its base above the table; the mouth above the bowl's rim)."""
+"""m: the held cup's height for carrying (its base above the table)."""
 TILT = np.deg2rad(110.0)
 """rad: how far the cup is tilted to pour (the pour needs :data:`ula.envs.household.POUR_TILT`)."""
 PULL_GOAL = household.PULLED_Y
@@ -62,12 +62,14 @@ def grasp_space(decoders: Sequence[DecoderFile]) -> int:
 
 
 def pour_aim(s: dict[str, float]) -> Aim:
-    """Step d for the object state ``s`` (:meth:`HouseholdEnv.named_state`): the cup's mouth :data:`HIGH` above the
-    bowl's rim, then, once within :data:`OVER` of it horizontally, the same with the cup tilted to :data:`TILT`."""
+    """Step d for the object state ``s`` (:meth:`HouseholdEnv.named_state`): the cup's mouth at the pour point
+    (:data:`ula.envs.household.POUR_AT`, over the bowl's rim), then, once within :data:`OVER` of it horizontally,
+    the same with the cup tilted to :data:`TILT`."""
     mouth = ("mouth_dx", "mouth_dy", "mouth_dz")
     if np.hypot(s["mouth_dx"], s["mouth_dy"]) > OVER:
-        return Aim(np.array([0.0, 0.0, HIGH]), Objective(mouth, reach_weight=0.0), CARRY, label="over bowl")
-    return Aim(np.array([0.0, 0.0, HIGH, TILT]), Objective((*mouth, "tilt"), reach_weight=0.0), CARRY, label="pour")
+        return Aim(household.POUR_AT.copy(), Objective(mouth, reach_weight=0.0), CARRY, label="over bowl")
+    return Aim(np.array([*household.POUR_AT, TILT]), Objective((*mouth, "tilt"), reach_weight=0.0), CARRY,
+               label="pour")
 
 
 class HouseholdCoach:
