@@ -3,6 +3,7 @@
     python benchmarks/household_pour.py --decoder DECODER.pt [--seconds 60] [--placements 6] [--watch-bowl]
         [--candidates N]
     python benchmarks/household_pour.py --dataset RUN/datasets/ours.h5 [...]
+    python benchmarks/household_pour.py --logs STUDY/logs
 
 Probe: on ``ula/Household-v0`` with the scene as a trial leaves it after subtasks a and b (reset option
 ``after_ab``) and the cup held at the home pose, the two-stroke simulated human (5 x 5 held inputs per look, as
@@ -17,13 +18,19 @@ participant who keeps the cup off the bowl; not the study coach's).
 Dataset: per rollout dataset of a household scene, the episodes that grasped the cup (of those starting with it on
 the table), the held pairs with the mouth within 5 cm of the bowl and tilted 100 deg or more, the pairs (episodes)
 that pour, how often the bowl is 10 cm or more from its episode start, and the episodes that ended with something
-off the table (the table in docs/method.md, "Teaching the cup's space to pour").
+off the table (the table in docs/method.md, "Teaching the cup's space to pour"), and the episodes that ended with
+the cup on its side (tilted past 45 deg and not held: a space that knocks it over leaves nothing to grasp).
+
+Logs: per Ours trial log of a household study, whether and when the cup was first on its side, and whether it
+still was at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -34,6 +41,12 @@ from ula.human import HumanConfig, SimulatedHuman
 from ula.study.household import pour_aim
 
 NAMES = household.HouseholdEnv.object_names
+SIDE = np.deg2rad(45.0)
+"""rad: a cup not held and tilted past this lies on its side."""
+
+
+def on_side(s: dict[str, np.ndarray]) -> np.ndarray:
+    return (s["tilt"] > SIDE) & (s["held"] < 0.5)
 
 
 def probe(path: str, seconds: float, placements: int, watch_bowl: bool = False, candidates: int = 25) -> None:
@@ -81,16 +94,39 @@ def dataset(path: str) -> None:
     for e in eps:
         m = ep == e
         moved[m] = np.hypot(s["bowl_x"][m] - s["bowl_x"][m][0], s["bowl_y"][m] - s["bowl_y"][m][0]) >= 0.10
+    share = lambda x: f"{100 * x[held].mean():.1f} %" if held.any() else "-"
     print(f"{path}: grasped {sum(held[ep == e].any() for e in free)} / {len(free)} episodes from the table; held: "
-          f"mouth within 5 cm {100 * near[held].mean():.1f} %, tilted >= 100 deg {100 * tilted[held].mean():.1f} %; "
+          f"mouth within 5 cm {share(near)}, tilted >= 100 deg {share(tilted)}; "
           f"pour pairs {pour.sum()} ({sum(pour[ep == e].any() for e in eps)} episodes); bowl moved >= 10 cm "
-          f"{100 * moved.mean():.0f} %; episodes off the table {sum(off[ep == e].max() > 0 for e in eps)} / {len(eps)}")
+          f"{100 * moved.mean():.0f} %; episodes off the table {sum(off[ep == e].max() > 0 for e in eps)} / {len(eps)}; "
+          f"cup on its side at the end {sum(on_side(s)[ep == e][-1] for e in eps)} / {len(eps)}")
+
+
+def logs(folder: str) -> None:
+    tilt, held = 7 + NAMES.index("tilt"), 7 + NAMES.index("held")
+    paths = sorted(Path(folder).glob("*/*-ours-*.jsonl"))
+    ever = end = 0
+    for path in paths:
+        first, last = None, False
+        with open(path) as f:
+            for line in f:
+                step = json.loads(line)
+                if "obs" in step:
+                    last = bool(on_side({"tilt": np.array(step["obs"][tilt]), "held": np.array(step["obs"][held])}))
+                    if last and first is None:
+                        first = step["sim_time"]
+        ever += first is not None
+        end += last
+        print(f"{path.parent.name}/{path.name}: cup first on its side at "
+              f"{'never' if first is None else f'{first:.1f} s'}, on its side at the end {last}")
+    print(f"{folder}: cup on its side in {ever} / {len(paths)} Ours trials, at the end in {end}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--decoder", action="append", default=[])
     parser.add_argument("--dataset", action="append", default=[])
+    parser.add_argument("--logs", action="append", default=[], help="a household study's logs/ folder")
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--placements", type=int, default=6)
     parser.add_argument("--watch-bowl", action="store_true",
@@ -100,6 +136,8 @@ def main() -> None:
     args = parser.parse_args()
     for path in args.dataset:
         dataset(path)
+    for folder in args.logs:
+        logs(folder)
     for path in args.decoder:
         probe(path, args.seconds, args.placements, args.watch_bowl, args.candidates)
 

@@ -57,11 +57,10 @@ class HouseholdEnv(PandaTaskEnv):
     The observation is (q1..q7, clutter1_x, clutter1_y, clutter2_x, clutter2_y, bowl_x, bowl_y, cup_x, cup_y,
     cup_z, mouth_dx, mouth_dy, mouth_dz, tilt, held, bin_x, bin_y): positions in m (``cup_*`` the cup's base),
     ``tilt`` the angle of the cup's axis from the vertical (rad), ``held`` 1 while the grasp weld is on,
-    ``mouth_d*`` the cup's mouth minus the centre of the bowl's rim (m). The entropy and reach terms cover the
-    clutter and the bowl (6 entries, m): this is the hand-free space's scene, and everything done with the cup is
-    the cup's space's (:class:`HouseholdCupEnv`). With the cup in them, pre-training learned to knock it over (a
-    cup on its side has risen: novelty), and the cup's space cannot grasp a lying cup (docs/method.md,
-    "Household"). The state error is the bowl's y (toward the user).
+    ``mouth_d*`` the cup's mouth minus the centre of the bowl's rim (m). The entropy term uses the positions of
+    everything the arm can move (clutter, bowl, cup: 9 entries, m), the reach term the clutter, the bowl and the
+    cup's grasp site; the state error the bowl's y (toward the user). With the cup in both, pre-training learns to
+    knock it over; left out of both, the space pulled the bowl in fewer study trials (docs/method.md, "Household").
 
     The cup is grasped by a weld equality (``grasp`` in ``assets/household.xml``), not by friction: when the
     gripper is commanded from open to closed with the fingertip centre within :data:`GRASP_RADIUS` of the cup's
@@ -82,9 +81,10 @@ class HouseholdEnv(PandaTaskEnv):
     scene_xml = ASSETS / "household.xml"
     object_names = ("clutter1_x", "clutter1_y", "clutter2_x", "clutter2_y", "bowl_x", "bowl_y", "cup_x", "cup_y",
                     "cup_z", "mouth_dx", "mouth_dy", "mouth_dz", "tilt", "held", "bin_x", "bin_y")
-    entropy_names: tuple[str, ...] = ("clutter1_x", "clutter1_y", "clutter2_x", "clutter2_y", "bowl_x", "bowl_y")
+    entropy_names: tuple[str, ...] = ("clutter1_x", "clutter1_y", "clutter2_x", "clutter2_y", "bowl_x", "bowl_y",
+                                      "cup_x", "cup_y", "cup_z")
     error_names = ("bowl_y",)
-    contact_sites = ("clutter1", "clutter2", "bowl")
+    contact_sites = ("clutter1", "clutter2", "bowl", "cup_grasp")
     loose_bodies = FREE_BODIES
     task = TASKS["household"]
     placement_range = PLACEMENT_RANGE
