@@ -14,6 +14,7 @@ from ula import envs
 from ula.envs import household, robot
 from ula.envs.arm import ArmKinematics, rotation_error
 from ula.human import HumanConfig, SimulatedHuman
+from ula.teleop.safety import SafetyConfig
 
 OBS = {n: 7 + i for i, n in enumerate(household.HouseholdEnv.object_names)}
 
@@ -357,3 +358,51 @@ def test_the_task_script_does_every_subtask_in_order_through_physics(env, kind):
     assert info["success"] and order == list(household.SUBTASKS) and goals == list(household.SUBTASKS)
     assert base.off_table() == 0 and len(rec["act"]) < 1200
     assert all(np.all(np.abs(a) <= base.qd_limit + 1e-12) for a in rec["act"])  # every command within the limits
+
+
+def press_down(env, steps: int, velocity) -> float:
+    """Drive the fingertip centre at ``velocity`` (m/s, damped least squares on its Jacobian) for ``steps``
+    control steps; its lowest height."""
+    base = env.unwrapped
+    m, d = base.model, base.data
+    dofs = [m.joint(name).dofadr[0] for name in robot.JOINT_NAMES]
+    jac, low = np.zeros((3, m.nv)), np.inf
+    for _ in range(steps):
+        mujoco.mj_jacSite(m, d, jac, None, m.site("ee").id)
+        j = jac[:, dofs]
+        qd = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(3), np.asarray(velocity))
+        env.step(np.clip(qd, -base.qd_limit, base.qd_limit))
+        low = min(low, base.ee_position()[2])
+    return low
+
+
+@pytest.mark.parametrize("name", ["household", "household-cup", "pushing"])
+def test_the_hand_floor_holds_the_fingers_at_the_teleop_floor_and_nothing_else(name):
+    """Household's scenes have the teleop box's floor as a surface only the fingers touch: pressed down at 0.3 m/s
+    the fingertip centre stops at the floor and slides along it; without it (Pushing, until its results are made
+    again) the fingers sink into MuJoCo's soft table."""
+    env = envs.make(name)
+    base = env.unwrapped
+    env.reset(seed=0, options={"cup_held": False, "after_ab": False} if name == "household-cup" else None)
+    assert base.hand_floor == name.startswith("household")
+    floor = SafetyConfig().workspace_min[2]
+    low = press_down(env, 20, (0.0, -0.05, -0.3))
+    if not base.hand_floor:
+        assert low < 0.0  # below the table top itself
+        return
+    start = base.ee_position()
+    assert floor - 0.002 < low and start[2] < floor + 0.01
+    press_down(env, 10, (0.0, 0.2, -0.05))
+    assert base.ee_position()[1] - start[1] > 0.1  # frictionless: it slides
+    m, d = base.model, base.data
+    floor_geom = m.geom("hand_floor").id
+    fingers = {m.geom(n).id for n in ("left_finger", "right_finger")}
+    touching = {c.geom1 if c.geom2 == floor_geom else c.geom2
+                for c in d.contact[:d.ncon] if floor_geom in (c.geom1, c.geom2)}
+    assert touching and touching <= fingers
+    # A cube lifted through the floor's height falls back onto the table: only the fingers meet the floor.
+    set_free(base, "clutter1", (0.7, -0.3, 0.2))
+    for _ in range(10):
+        env.step(np.zeros(7))
+    assert base.data.xpos[m.body("clutter1").id][2] == pytest.approx(household.CLUTTER_HALF, abs=2e-3)
+    env.close()

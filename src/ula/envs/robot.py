@@ -40,6 +40,13 @@ DH_ALPHA = np.array([0.0, -np.pi / 2, np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 
 FLANGE_D = 0.107  # m along z7
 FINGERTIP_OFFSET = 0.1034  # m beyond the flange, centre between the fingertips
 
+# The box the teleop safety layer keeps the fingertip centre in (robot base frame, m; the table top is z = 0), and
+# how far the fingertips reach below that centre. Pre-training with ``hand_floor`` keeps the fingers above the
+# box's floor (``PandaTaskEnv``).
+WORKSPACE_MIN = (0.15, -0.6, 0.03)
+WORKSPACE_MAX = (0.9, 0.6, 0.8)
+FINGERTIP_BELOW_EE = 0.005
+
 # Ready pose: fingertips at (0.42, 0, 0.20) m, hand pointing down, fingers spread along the base's y axis.
 HOME_Q = np.array([0.0, -0.171, 0.0, -2.637, 0.0, 2.466, np.pi / 4])
 

@@ -58,9 +58,9 @@ class SafetyConfig:
     """Fraction of the arm's acceleration limits (rad/s^2; the Panda's ``QDD_MAX``) allowed between commands."""
     position_margin: NonNegativeFloat = 0.05
     """Distance to a joint limit inside which motion toward the limit slows down linearly, rad."""
-    workspace_min: tuple[float, float, float] = (0.15, -0.6, 0.03)
+    workspace_min: tuple[float, float, float] = robot.WORKSPACE_MIN
     """Lower corner of the end-effector box, m (robot base frame; the table top is z = 0)."""
-    workspace_max: tuple[float, float, float] = (0.9, 0.6, 0.8)
+    workspace_max: tuple[float, float, float] = robot.WORKSPACE_MAX
     """Upper corner of the end-effector box, m."""
     watchdog_timeout_s: PositiveFloat = 0.25
     """Input older than this stops the arm, s (2.5 control periods at 10 Hz)."""
