@@ -376,33 +376,34 @@ def press_down(env, steps: int, velocity) -> float:
     return low
 
 
-@pytest.mark.parametrize("name", ["household", "household-cup", "pushing"])
-def test_the_hand_floor_holds_the_fingers_at_the_teleop_floor_and_nothing_else(name):
-    """Household's scenes have the teleop box's floor as a surface only the fingers touch: pressed down at 0.3 m/s
-    the fingertip centre stops at the floor and slides along it; without it (Pushing, until its results are made
-    again) the fingers sink into MuJoCo's soft table."""
-    env = envs.make(name)
-    base = env.unwrapped
-    env.reset(seed=0, options={"cup_held": False, "after_ab": False} if name == "household-cup" else None)
-    assert base.hand_floor == name.startswith("household")
-    floor = SafetyConfig().workspace_min[2]
+class FloorHousehold(household.HouseholdEnv):
+    hand_floor = True
+
+
+@pytest.mark.parametrize("floor", [True, False])
+def test_the_hand_floor_holds_the_fingers_at_the_teleop_floor_and_nothing_else(floor):
+    """With the hand floor the teleop box's floor is a surface only the fingers touch: pressed down at 0.3 m/s the
+    fingertip centre stops at it and slides along it, and a cube falls through it onto the table; without it (every
+    built-in scene) the fingers sink into MuJoCo's soft table."""
+    env = FloorHousehold() if floor else household.HouseholdEnv()
+    env.reset(seed=0)
     low = press_down(env, 20, (0.0, -0.05, -0.3))
-    if not base.hand_floor:
+    if not floor:
         assert low < 0.0  # below the table top itself
         return
-    start = base.ee_position()
-    assert floor - 0.002 < low and start[2] < floor + 0.01
+    box_floor = SafetyConfig().workspace_min[2]
+    start = env.ee_position()
+    assert box_floor - 0.002 < low and start[2] < box_floor + 0.01
     press_down(env, 10, (0.0, 0.2, -0.05))
-    assert base.ee_position()[1] - start[1] > 0.1  # frictionless: it slides
-    m, d = base.model, base.data
+    assert env.ee_position()[1] - start[1] > 0.1  # frictionless: it slides
+    m, d = env.model, env.data
     floor_geom = m.geom("hand_floor").id
     fingers = {m.geom(n).id for n in ("left_finger", "right_finger")}
     touching = {c.geom1 if c.geom2 == floor_geom else c.geom2
                 for c in d.contact[:d.ncon] if floor_geom in (c.geom1, c.geom2)}
     assert touching and touching <= fingers
-    # A cube lifted through the floor's height falls back onto the table: only the fingers meet the floor.
-    set_free(base, "clutter1", (0.7, -0.3, 0.2))
+    set_free(env, "clutter1", (0.7, -0.3, 0.2))  # dropped through the floor's height, it lands on the table
     for _ in range(10):
         env.step(np.zeros(7))
-    assert base.data.xpos[m.body("clutter1").id][2] == pytest.approx(household.CLUTTER_HALF, abs=2e-3)
+    assert env.data.xpos[m.body("clutter1").id][2] == pytest.approx(household.CLUTTER_HALF, abs=2e-3)
     env.close()

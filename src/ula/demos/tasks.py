@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ula.envs import TASKS, PandaTaskEnv, household, pushing, robot
+from ula.envs import TASKS, PandaTaskEnv, household, pushing
 from ula.envs.arm import ArmKinematics, Pose, rot_axis, rot_z, rotation_error
 from ula.errors import ConfigError
 
@@ -343,8 +343,7 @@ class HouseholdScript(Script):
     """
 
     SAFE_Z = 0.16  # m: the fingertips' height for moves between subtasks (above the bowl, the cubes and the bin)
-    PUSH_Z = robot.WORKSPACE_MIN[2] + 0.005  # m: the fingertips' height when pushing a cube or dragging the
-    # bowl, just above the floor of the box teleoperation keeps them in (the household scenes' hand floor)
+    PUSH_Z = 0.02  # m: fingertips' height when pushing a cube or dragging the bowl
     CLEAR = household.SHIFT  # m each cube is pushed (subtask a needs 0.10)
     TILT = np.deg2rad(110.0)  # rad, past the pour's 100 deg
     MOVE = 150  # control steps a move across the table may take (a slow joystick user needs 40 cm / 0.07 m/s)

@@ -86,7 +86,6 @@ class HouseholdEnv(PandaTaskEnv):
     error_names = ("bowl_y",)
     contact_sites = ("clutter1", "clutter2", "bowl", "cup_grasp")
     loose_bodies = FREE_BODIES
-    hand_floor = True
     task = TASKS["household"]
     placement_range = PLACEMENT_RANGE
 
