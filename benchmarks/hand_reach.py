@@ -19,10 +19,10 @@ from __future__ import annotations
 import argparse
 
 import h5py
-import mujoco
 import numpy as np
 
 from ula import envs
+from ula.envs.arm import ArmKinematics
 from ula.teleop.safety import SafetyConfig
 
 
@@ -32,11 +32,8 @@ def dataset(path: str) -> None:
     env = envs.make(str(env_id)).unwrapped
     box = SafetyConfig()
     lo, hi = np.array(box.workspace_min), np.array(box.workspace_max)
-    ee = np.empty((len(q), 3))
-    for i, row in enumerate(q):
-        env.data.qpos[env._arm_qpos] = row
-        mujoco.mj_kinematics(env.model, env.data)
-        ee[i] = env.data.site_xpos[env._ee]
+    kin = ArmKinematics(env)
+    ee = np.array([kin.fk(row)[0] for row in q])
     env.close()
     pct = lambda x: f"{100 * np.mean(x):.1f} %"
     faces = ", ".join(f"{axis} < {lo[k]:g}: {pct(ee[:, k] < lo[k])}, {axis} > {hi[k]:g}: {pct(ee[:, k] > hi[k])}"
@@ -53,10 +50,9 @@ def press(name: str, seconds: float = 2.0, speed: float = 0.3) -> None:
     arm = {b for b in range(m.nbody) if m.body(b).name.startswith(("link", "hand", "left_finger", "right_finger"))}
     target = np.array([0.35, -0.35, -0.10])  # under an empty spot of the table
     deepest = 0.0
-    jac = np.zeros((3, m.nv))
+    kin = ArmKinematics(env)
     for _ in range(int(seconds / env.control_dt)):
-        mujoco.mj_jacSite(m, d, jac, None, env._ee)
-        j = jac[:, [m.joint(f"joint{k}").dofadr[0] for k in range(1, 8)]]
+        j = kin.jacobian()[:3]
         v = speed * (target - env.ee_position()) / np.linalg.norm(target - env.ee_position())
         qd = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(3), v)
         env.step(np.clip(qd, -env.qd_limit, env.qd_limit))

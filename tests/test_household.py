@@ -364,12 +364,9 @@ def press_down(env, steps: int, velocity) -> float:
     """Drive the fingertip centre at ``velocity`` (m/s, damped least squares on its Jacobian) for ``steps``
     control steps; its lowest height."""
     base = env.unwrapped
-    m, d = base.model, base.data
-    dofs = [m.joint(name).dofadr[0] for name in robot.JOINT_NAMES]
-    jac, low = np.zeros((3, m.nv)), np.inf
+    kin, low = ArmKinematics(base), np.inf
     for _ in range(steps):
-        mujoco.mj_jacSite(m, d, jac, None, m.site("ee").id)
-        j = jac[:, dofs]
+        j = kin.jacobian()[:3]
         qd = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(3), np.asarray(velocity))
         env.step(np.clip(qd, -base.qd_limit, base.qd_limit))
         low = min(low, base.ee_position()[2])
