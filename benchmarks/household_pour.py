@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
 import h5py
@@ -39,6 +38,7 @@ from ula import decoders, envs
 from ula.envs import household
 from ula.human import HumanConfig, SimulatedHuman
 from ula.study.household import pour_aim
+from ula.teleop.session_log import read_log
 
 NAMES = household.HouseholdEnv.object_names
 SIDE = np.deg2rad(45.0)
@@ -103,18 +103,14 @@ def dataset(path: str) -> None:
 
 
 def logs(folder: str) -> None:
-    tilt, held = 7 + NAMES.index("tilt"), 7 + NAMES.index("held")
     paths = sorted(Path(folder).glob("*/*-ours-*.jsonl"))
     ever = end = 0
     for path in paths:
-        first, last = None, False
-        with open(path) as f:
-            for line in f:
-                step = json.loads(line)
-                if "obs" in step:
-                    last = bool(on_side({"tilt": np.array(step["obs"][tilt]), "held": np.array(step["obs"][held])}))
-                    if last and first is None:
-                        first = step["sim_time"]
+        _, steps, _ = read_log(path)
+        obs = np.array([step["obs"] for step in steps])
+        side = on_side({n: obs[:, 7 + i] for i, n in enumerate(NAMES)})
+        first = steps[int(np.argmax(side))]["sim_time"] if side.any() else None
+        last = bool(side[-1])
         ever += first is not None
         end += last
         print(f"{path.parent.name}/{path.name}: cup first on its side at "

@@ -361,13 +361,12 @@ def test_the_task_script_does_every_subtask_in_order_through_physics(env, kind):
 
 
 def press_down(env, steps: int, velocity) -> float:
-    """Drive the fingertip centre at ``velocity`` (m/s, damped least squares on its Jacobian) for ``steps``
-    control steps; its lowest height."""
+    """Drive the fingertip centre at ``velocity`` (m/s; the hand's orientation held) for ``steps`` control steps;
+    its lowest height."""
     base = env.unwrapped
     kin, low = ArmKinematics(base), np.inf
     for _ in range(steps):
-        j = kin.jacobian()[:3]
-        qd = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(3), np.asarray(velocity))
+        qd = kin.resolved_rate(np.r_[velocity, 0.0, 0.0, 0.0])
         env.step(np.clip(qd, -base.qd_limit, base.qd_limit))
         low = min(low, base.ee_position()[2])
     return low
