@@ -62,7 +62,7 @@ def test_quick_run_leaves_every_artifact(quick_run):
 def test_second_run_resumes_every_stage(quick_run, tmp_path, cli):
     out = tmp_path / "run"
     shutil.copytree(quick_run, out)
-    kept = ["pretrain/checkpoint/model.zip", "pretrain/checkpoint/replay.pkl", "datasets/ours.h5",
+    kept = ["pretrain/checkpoint/sac.pt", "pretrain/checkpoint/replay.npz", "datasets/ours.h5",
             "datasets/random.h5", "decoders/ours.pt", "decoders/random.pt"]
     before = {rel: (out / rel).read_bytes() for rel in kept}
     proc = cli("run", "opening", "--preset", "quick", "--out", str(out), cwd=tmp_path)
@@ -82,7 +82,7 @@ def test_a_rerun_with_other_settings_remakes_what_they_change(quick_run, tmp_pat
     are made again (never the old 400-pair ones evaluated under the new config), pre-training is kept."""
     out = tmp_path / "run"
     shutil.copytree(quick_run, out)
-    kept = (out / "pretrain" / "checkpoint" / "model.zip").read_bytes()
+    kept = (out / "pretrain" / "checkpoint" / "sac.pt").read_bytes()
     old = {rel: (out / rel).read_bytes() for rel in ("decoders/ours.pt", "decoders/random.pt")}
     preset = tmp_path / "more_pairs.json"
     preset.write_text(json.dumps({"base": "quick", "rollout": {"n_pairs": 600}}))
@@ -94,7 +94,7 @@ def test_a_rerun_with_other_settings_remakes_what_they_change(quick_run, tmp_pat
         assert (out / "decoders" / f"{method}.pt").read_bytes() != old[f"decoders/{method}.pt"]
         made = json.loads((out / "decoders" / f"{method}.pt.made.json").read_text())
         assert made["inputs"] == {f"{method}.h5": provenance.digest(out / "datasets" / f"{method}.h5")}
-    assert (out / "pretrain" / "checkpoint" / "model.zip").read_bytes() == kept
+    assert (out / "pretrain" / "checkpoint" / "sac.pt").read_bytes() == kept
 
 
 def test_a_stage_output_without_its_record_is_made_again(tmp_path):

@@ -197,7 +197,7 @@ def test_missing_dataset_through_the_console_script(tmp_path, cli):
     assert_one_line_error(proc, "does not exist")
 
 
-@pytest.mark.parametrize("name", ["model.zip", "replay.pkl", "progress.json"])
+@pytest.mark.parametrize("name", ["sac.pt", "replay.npz", "envs.pt", "progress.json"])
 def test_corrupt_checkpoint(pretrain_dir, tiny_preset, tmp_path, cli, name):
     out = tmp_path / "run"
     shutil.copytree(pretrain_dir, out / "pretrain")
@@ -209,7 +209,7 @@ def test_corrupt_checkpoint(pretrain_dir, tiny_preset, tmp_path, cli, name):
 def test_run_with_corrupt_checkpoint_stops_the_ablation_too(pretrain_dir, tiny_preset, tmp_path, cli):
     out = tmp_path / "run"
     shutil.copytree(pretrain_dir, out / "pretrain")
-    (out / "pretrain" / "checkpoint" / "model.zip").write_bytes(b"junk")
+    (out / "pretrain" / "checkpoint" / "sac.pt").write_bytes(b"junk")
     proc = cli("run", "opening", "--preset", str(tiny_preset), "--out", str(out), cwd=tmp_path,
                timeout=120)
     assert_one_line_error(proc, "checkpoint", "corrupt")

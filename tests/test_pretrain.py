@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import pickle
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from stable_baselines3 import SAC
-
 from ula import envs, seeds
 from ula.errors import ArtifactError, ConfigError
+from ula.files import load_data
 from ula.pretrain import (
     IntrinsicRewardWrapper,
     PretrainConfig,
@@ -62,15 +60,25 @@ def test_wrapper_reward_is_entropy_minus_distance():
     env.close()
 
 
-def saved_reward(ckpt: Path):
-    """The intrinsic reward (kNN buffer) held by a checkpoint's envs."""
-    return pickle.loads((ckpt / "state.pkl").read_bytes())["envs"][0].env.reward_fn
+def saved_reward(ckpt: Path) -> dict:
+    """The intrinsic reward's state (kNN buffer, count) held by a checkpoint."""
+    return load_data(ckpt / "envs.pt")["reward"]
+
+
+def saved_sac(ckpt: Path) -> dict:
+    """A checkpoint's SAC state (networks, optimisers, counters)."""
+    return load_data(ckpt / "sac.pt")
+
+
+def saved_replay(ckpt: Path) -> dict[str, np.ndarray]:
+    """A checkpoint's replay buffer rows."""
+    with np.load(ckpt / "replay.npz", allow_pickle=False) as f:
+        return dict(f)
 
 
 def test_tiny_run_writes_checkpoints_and_snapshots(pretrain_dir):
     ckpt = pretrain_dir / "checkpoint"
-    for name in ("model.zip", "replay.pkl", "state.pkl", "progress.json"):
-        assert (ckpt / name).exists(), name
+    assert sorted(p.name for p in ckpt.iterdir()) == ["envs.pt", "progress.json", "replay.npz", "sac.pt"]
     progress = json.loads((ckpt / "progress.json").read_text())
     assert progress["steps"] == 300
     assert progress["config"]["env"] == "opening" and progress["config"]["total_steps"] == 300
@@ -79,40 +87,40 @@ def test_tiny_run_writes_checkpoints_and_snapshots(pretrain_dir):
     assert (pretrain_dir / "policy.pt").exists()
     assert sorted(p.name for p in pretrain_dir.iterdir()) == ["checkpoint", "policy.pt", "snapshots", "tb"]
     assert any((pretrain_dir / "tb").rglob("events.out.tfevents.*"))
-    assert saved_reward(ckpt).count == 300
-    model = SAC.load(ckpt / "model.zip", device="cpu")
-    assert model.num_timesteps == 300
-    assert model._n_updates == 300 - 100  # one update per step after learning_starts
+    assert saved_reward(ckpt)["count"] == 300
+    sac = saved_sac(ckpt)
+    assert sac["num_timesteps"] == 300
+    assert sac["n_updates"] == 300 - 100  # one update per step after learning_starts
+    assert len(saved_replay(ckpt)["observations"]) == 300
 
 
 def test_resume_continues_instead_of_starting_over(pretrain_dir, tmp_path):
     out = copy_run(pretrain_dir, tmp_path)
-    saved = SAC.load(out / "checkpoint" / "model.zip", device="cpu")
-    saved.load_replay_buffer(out / "checkpoint" / "replay.pkl")
+    saved = saved_replay(out / "checkpoint")
 
     run = Pretrainer(tiny(400), out)
     model = run.resume()
     assert model is not None
     assert model.num_timesteps == 300 and model._n_updates == 200
     assert model.replay_buffer.size() == 300
-    np.testing.assert_array_equal(model.replay_buffer.observations, saved.replay_buffer.observations)
-    np.testing.assert_array_equal(model.replay_buffer.actions, saved.replay_buffer.actions)
+    np.testing.assert_array_equal(model.replay_buffer.observations[:300], saved["observations"])
+    np.testing.assert_array_equal(model.replay_buffer.actions[:300], saved["actions"])
     assert run.reward_fn.count == 300
-    np.testing.assert_array_equal(run.reward_fn.buffer, saved_reward(out / "checkpoint").buffer)
+    np.testing.assert_array_equal(run.reward_fn.buffer, saved_reward(out / "checkpoint")["buffer"])
 
     Pretrainer(tiny(400), out).run()
     progress = json.loads((out / "checkpoint" / "progress.json").read_text())
     assert progress["steps"] == 400
-    resumed = SAC.load(out / "checkpoint" / "model.zip", device="cpu")
-    assert resumed.num_timesteps == 400
-    assert resumed._n_updates == 300  # 200 before, 100 after: learning did not wait for learning_starts again
-    assert saved_reward(out / "checkpoint").count == 400
+    resumed = saved_sac(out / "checkpoint")
+    assert resumed["num_timesteps"] == 400
+    assert resumed["n_updates"] == 300  # 200 before, 100 after: learning did not wait for learning_starts again
+    assert saved_reward(out / "checkpoint")["count"] == 400
     snaps = sorted(p.name for p in (out / "snapshots").glob("policy_*.pt"))
     assert snaps[-1] == "policy_00000400.pt" and len(snaps) == 4
 
 
 def _weights(path: Path) -> dict:
-    return torch.load(path, weights_only=False)["state_dict"]
+    return load_data(path)["state_dict"]
 
 
 @pytest.mark.parametrize("n_envs, every", [(1, 100), (4, 80)])
@@ -125,11 +133,12 @@ def test_a_resumed_run_is_the_run_that_never_stopped(tmp_path, n_envs, every):
     Pretrainer(tiny(total, every, n_envs=n_envs), tmp_path / "cut").run()
     whole, cut = (_weights(tmp_path / name / "policy.pt") for name in ("whole", "cut"))
     assert all(torch.equal(whole[k], cut[k]) for k in whole)
-    buffers = [SAC.load(tmp_path / name / "checkpoint" / "model.zip", device="cpu") for name in ("whole", "cut")]
-    for model, name in zip(buffers, ("whole", "cut")):
-        model.load_replay_buffer(tmp_path / name / "checkpoint" / "replay.pkl")
-    np.testing.assert_array_equal(buffers[0].replay_buffer.observations, buffers[1].replay_buffer.observations)
-    np.testing.assert_array_equal(buffers[0].replay_buffer.actions, buffers[1].replay_buffer.actions)
+    buffers = [saved_replay(tmp_path / name / "checkpoint") for name in ("whole", "cut")]
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        np.testing.assert_array_equal(buffers[0][name], buffers[1][name])
+    sacs = [saved_sac(tmp_path / name / "checkpoint") for name in ("whole", "cut")]
+    assert all(torch.equal(sacs[0]["policy"][k], sacs[1]["policy"][k]) for k in sacs[0]["policy"])
+    assert sacs[0]["n_updates"] == sacs[1]["n_updates"] and sacs[0]["episode_num"] == sacs[1]["episode_num"]
     # Snapshots equal, except the one the stopped run ended at: a finished run's last snapshot is its final
     # policy (after the last update), the same step of a longer run is the policy before that update.
     for snap in sorted((tmp_path / "whole" / "snapshots").iterdir()):
@@ -185,7 +194,7 @@ def test_half_written_checkpoint_is_discarded_and_the_previous_one_resumed(pretr
     out = copy_run(pretrain_dir, tmp_path)
     half = out / "checkpoint.next"
     half.mkdir()
-    (half / "model.zip").write_bytes(b"killed while writing")
+    (half / "sac.pt").write_bytes(b"killed while writing")
     model = Pretrainer(tiny(400), out).resume()
     assert model.num_timesteps == 300
     assert not half.exists()
@@ -220,17 +229,17 @@ def test_resumed_run_has_the_replay_capacity_of_a_fresh_run(pretrain_dir, tmp_pa
 
 def test_finished_run_is_not_trained_again(pretrain_dir, tmp_path):
     out = copy_run(pretrain_dir, tmp_path)
-    before = (out / "checkpoint" / "model.zip").read_bytes()
+    before = (out / "checkpoint" / "sac.pt").read_bytes()
     final = Pretrainer(tiny(300), out).run()
     assert final == out / "policy.pt" and final.exists()
-    assert (out / "checkpoint" / "model.zip").read_bytes() == before
+    assert (out / "checkpoint" / "sac.pt").read_bytes() == before
 
 
 @pytest.mark.parametrize("name, content", [
-    ("model.zip", b"not a zip file"),
-    ("replay.pkl", b"not a pickle"),
-    ("replay.pkl", b""),
-    ("state.pkl", b"not a pickle"),
+    ("sac.pt", b"not a zip file"),
+    ("replay.npz", b"not an npz"),
+    ("replay.npz", b""),
+    ("envs.pt", b"not a torch file"),
     ("progress.json", b"{not json"),
 ])
 def test_corrupt_checkpoint_raises_artifact_error(pretrain_dir, tmp_path, name, content):
@@ -242,7 +251,7 @@ def test_corrupt_checkpoint_raises_artifact_error(pretrain_dir, tmp_path, name, 
 
 def test_truncated_replay_buffer_raises_artifact_error(pretrain_dir, tmp_path):
     out = copy_run(pretrain_dir, tmp_path)
-    path = out / "checkpoint" / "replay.pkl"
+    path = out / "checkpoint" / "replay.npz"
     raw = path.read_bytes()
     path.write_bytes(raw[: len(raw) // 2])
     with pytest.raises(ArtifactError, match="corrupt"):
@@ -251,7 +260,7 @@ def test_truncated_replay_buffer_raises_artifact_error(pretrain_dir, tmp_path):
 
 def test_missing_checkpoint_file_raises_artifact_error(pretrain_dir, tmp_path):
     out = copy_run(pretrain_dir, tmp_path)
-    (out / "checkpoint" / "model.zip").unlink()
+    (out / "checkpoint" / "sac.pt").unlink()
     with pytest.raises(ArtifactError):
         Pretrainer(tiny(400), out).run()
 
@@ -301,7 +310,7 @@ def test_vectorised_run_checkpoints_at_its_steps_and_refuses_another_env_count(t
     assert snaps == ["policy_00000080.pt", "policy_00000160.pt"]
     model = Pretrainer(config, tmp_path).resume()
     assert model.num_timesteps == 160 and model.n_envs == 4
-    assert saved_reward(tmp_path / "checkpoint").count == 160
+    assert saved_reward(tmp_path / "checkpoint")["count"] == 160
     with pytest.raises(ArtifactError, match=r"other settings \(n_envs: 4 -> 1\)"):
         Pretrainer(dataclasses.replace(config, n_envs=1), tmp_path).run()
 

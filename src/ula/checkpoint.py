@@ -1,34 +1,73 @@
 """A pre-training's resumable state on disk, replaced whole so that a kill at any moment leaves one to resume.
 
-``checkpoint/`` holds SAC (``model.zip``: networks, optimisers, counters), its replay buffer (``replay.pkl``), the
-envs mid-episode with the shared kNN buffer of the intrinsic reward and every random generator (``state.pkl``),
-and ``progress.json`` (steps and the settings it was made with), written last. A new checkpoint is written to
-``checkpoint.next/`` and swapped in only once whole; ``checkpoint.old/`` exists only during the swap.
+``checkpoint/`` holds SAC (``sac.pt``: networks, optimisers, counters, the last observations), its replay buffer
+(``replay.npz``), the envs mid-episode with the shared kNN buffer of the intrinsic reward and every random
+generator (``envs.pt``), and ``progress.json`` (steps and the settings it was made with), written last. Every file
+carries data only (:mod:`ula.sac_files`): a checkpoint from another person or machine cannot run code. A new
+checkpoint is written to ``checkpoint.next/`` and swapped in only once whole; ``checkpoint.old/`` exists only
+during the swap.
 """
 
 from __future__ import annotations
 
 import json
-import pickle
 import random
 import shutil
-import warnings
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ula.errors import ArtifactError
-from ula.files import atomic_path, write_text_atomic
+from ula.files import load_data, save_data, write_text_atomic
 from ula.provenance import changed_settings
+from ula.sac_files import LEGACY_HINT, load_replay, model_state, refuse_unsafe, save_replay, set_model_state
 
 if TYPE_CHECKING:  # pretrain imports this module
+    from collections.abc import Callable
+
     from ula.pretrain import PretrainConfig
 
 RESUMABLE_CHANGES = ("total_steps", "progress", "torch_threads")
 """Pre-training settings a resumed run may change: a longer budget continues the same run, and the other two do
 not touch what is learned."""
+
+LEGACY_FILES = ("model.zip", "replay.pkl", "state.pkl")
+"""An older ula's checkpoint files: pickles, never read."""
+
+WRAPPER_ATTRS = {
+    "Monitor": ("t_start", "rewards", "needs_reset", "episode_returns", "episode_lengths", "episode_times",
+                "total_steps", "current_reset_info"),
+    "IntrinsicRewardWrapper": ("_start", "_moved"),
+    "TimeLimit": ("_elapsed_steps",),
+    "OrderEnforcing": ("_has_reset",),
+    "PassiveEnvChecker": ("checked_reset", "checked_step", "checked_render", "checked_data_reuse"),
+}
+"""What each wrapper of a training env counts or remembers within an episode (the env itself says its own:
+:meth:`ula.envs.base.PandaTaskEnv.episode_state`)."""
+
+
+def env_state(env: Any) -> dict[str, Any]:
+    """One training env (its wrappers and the task env inside them) mid-episode, as plain data."""
+    layers = []
+    while hasattr(env, "env"):
+        name = type(env).__name__
+        layers.append({"wrapper": name, "attrs": {a: getattr(env, a) for a in WRAPPER_ATTRS[name] if hasattr(env, a)}})
+        env = env.env
+    return {"wrappers": layers, "env": env.episode_state()}
+
+
+def set_env_state(env: Any, state: dict[str, Any]) -> None:
+    """Put a fresh training env of the same task and wrappers into :func:`env_state`'s ``state``."""
+    for layer in state["wrappers"]:
+        name = type(env).__name__
+        if layer["wrapper"] != name or not set(layer["attrs"]) <= set(WRAPPER_ATTRS[name]):
+            raise ValueError(f"wrapper {layer['wrapper']} with {sorted(layer['attrs'])}, not {name}")
+        for a, value in layer["attrs"].items():
+            setattr(env, a, value)
+        env = env.env
+    env.set_episode_state(state["env"])
 
 
 class Checkpoint:
@@ -53,14 +92,17 @@ class Checkpoint:
         nxt = self.next
         shutil.rmtree(nxt, ignore_errors=True)  # a half-written one from a killed run
         nxt.mkdir(parents=True)
-        model.save(nxt / "model.zip")
-        model.save_replay_buffer(nxt / "replay.pkl")
-        state = {"envs": vec_env.envs, "last_obs": model._last_obs, "last_original_obs": model._last_original_obs,
-                 "episode_num": model._episode_num,
-                 "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-                         "action_space": model.action_space.np_random.bit_generator.state}}
-        with atomic_path(nxt / "state.pkl") as tmp:
-            tmp.write_bytes(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+        reward_fn = vec_env.envs[0].get_wrapper_attr("reward_fn")
+        py_version, py_state, py_gauss = random.getstate()
+        np_state = np.random.get_state()
+        save_data(nxt / "sac.pt", model_state(model))
+        save_replay(model.replay_buffer, nxt / "replay.npz")
+        save_data(nxt / "envs.pt", {
+            "envs": [env_state(e) for e in vec_env.envs], "reward": reward_fn.state_dict(),
+            "rng": {"python": [py_version, list(py_state), py_gauss],
+                    "numpy": [np_state[0], np_state[1], *(x.item() if hasattr(x, "item") else x for x in np_state[2:])],
+                    "torch": torch.get_rng_state(),
+                    "action_space": model.action_space.np_random.bit_generator.state}})
         write_text_atomic(nxt / "progress.json", json.dumps(
             {"steps": int(model.num_timesteps), "config": asdict(self.config)}, indent=2, default=str))
         self.settle()
@@ -81,14 +123,18 @@ class Checkpoint:
         for aside in (nxt, old):
             shutil.rmtree(aside, ignore_errors=True)
 
-    def load(self, vec_env):
-        """The SAC model of the latest checkpoint, its envs put into ``vec_env`` and every random generator
-        restored; None if there is no checkpoint. Raises :class:`ArtifactError` for one that is damaged or was
-        made with other settings (those in :data:`RESUMABLE_CHANGES` aside)."""
+    def load(self, vec_env, new_model: Callable[[], Any]):
+        """The SAC model of the latest checkpoint (a fresh one from ``new_model``, filled with the saved state), its
+        envs' states put into ``vec_env`` and every random generator restored; None if there is no checkpoint.
+        Raises :class:`ArtifactError` for one that is damaged, was made with other settings (those in
+        :data:`RESUMABLE_CHANGES` aside), or is an older ula's pickled checkpoint (never read)."""
         import torch
-        from stable_baselines3 import SAC
 
         self.settle()
+        legacy = [n for n in LEGACY_FILES if (self.folder / n).exists()]
+        if legacy:
+            raise ArtifactError(f"checkpoint in {self.folder} ({', '.join(legacy)}) {LEGACY_HINT} (or delete the "
+                                "folder to start over)")
         progress = self.folder / "progress.json"
         if not progress.exists():
             return None
@@ -107,25 +153,26 @@ class Checkpoint:
                                 "resuming would mix them in one run: use another --out, or the settings it was made "
                                 "with")
         try:
-            with warnings.catch_warnings():
-                # The saved model names its n-step buffer class, so SB3 warns that ``n_steps`` is ignored; the
-                # buffer class and its kwargs (n_steps, gamma) come back from the file all the same.
-                warnings.filterwarnings("ignore", message="`n_steps=.*` is ignored", category=UserWarning)
-                model = SAC.load(self.folder / "model.zip", env=vec_env, device="cpu")
-            model.load_replay_buffer(self.folder / "replay.pkl")
-            state = pickle.loads((self.folder / "state.pkl").read_bytes())
-            vec_env.envs[:] = state["envs"]
-            model._last_obs, model._last_original_obs = state["last_obs"], state["last_original_obs"]
-            model._episode_num = state["episode_num"]
-            rng = state["rng"]
-        except Exception as exc:  # SB3, pickle, numpy and json raise many types for a damaged checkpoint
-            raise self._corrupt(exc) from exc
+            sac, envs = load_data(self.folder / "sac.pt"), load_data(self.folder / "envs.pt")
+            model = new_model()
+            set_model_state(model, sac)
+            load_replay(model.replay_buffer, self.folder / "replay.npz")
+            if len(envs["envs"]) != len(vec_env.envs):
+                raise ValueError(f"{len(envs['envs'])} envs, not {len(vec_env.envs)}")
+            for env, state in zip(vec_env.envs, envs["envs"]):
+                set_env_state(env, state)
+            vec_env.envs[0].get_wrapper_attr("reward_fn").load_state_dict(envs["reward"])
+            rng = envs["rng"]
+            py_version, py_state, py_gauss = rng["python"]
+            np_state = (rng["numpy"][0], np.asarray(rng["numpy"][1], dtype=np.uint32), *rng["numpy"][2:])
+        except Exception as exc:  # torch, numpy and the states' checks raise many types for a damaged checkpoint
+            raise refuse_unsafe(exc, f"checkpoint in {self.folder}") or self._corrupt(exc) from exc
         if model.num_timesteps != steps:
             raise ArtifactError(f"checkpoint in {self.folder} is corrupt (progress.json says {steps} steps, the "
                                 f"model {model.num_timesteps}); delete the folder to start over")
         # Last, so that nothing done while loading draws from them.
-        random.setstate(rng["python"])
-        np.random.set_state(rng["numpy"])
+        random.setstate((py_version, tuple(py_state), py_gauss))
+        np.random.set_state(np_state)
         torch.set_rng_state(rng["torch"])
         model.action_space.np_random.bit_generator.state = rng["action_space"]
         return model

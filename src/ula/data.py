@@ -150,15 +150,10 @@ def sac_policy(path: Path, deterministic: bool, seed: int = 0) -> Policy:
             global generator neither changes its actions nor is changed by them.
     """
     import torch
-    from stable_baselines3.sac.policies import SACPolicy
 
-    path = Path(path)
-    if not path.exists():
-        raise ArtifactError(f"policy file {path} does not exist; run `ula pretrain` first")
-    try:
-        policy = SACPolicy.load(str(path), device="cpu")
-    except Exception as exc:  # torch raises many types for a bad file
-        raise ArtifactError(f"policy file {path} is corrupt ({type(exc).__name__})") from exc
+    from ula.sac_files import load_policy
+
+    policy = load_policy(path)
     torch.set_num_threads(1)
     stream = torch.Generator().manual_seed(seed).get_state()
 

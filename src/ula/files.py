@@ -77,3 +77,68 @@ def write_json_atomic(path: Path, obj: Any) -> Path:
     The document is serialised before anything is written, so an object that is not JSON leaves no file.
     """
     return write_text_atomic(path, json.dumps(obj, indent=2))
+
+
+def save_data(path: Path, tree: Any) -> Path:
+    """Write ``tree`` (dicts with string or integer keys, lists, tuples, None, bools, ints, floats, strings, numpy arrays and
+    torch tensors) as a torch file that :func:`load_data` reads back without running code; atomic.
+
+    Run folders are shared between people and machines, so nothing ula reads back may carry code: pickles, SB3's
+    own files and ``torch.load(weights_only=False)`` all execute what a crafted file asks for. Numpy arrays are
+    stored as tensors (every dtype ula uses has a torch twin) and come back as arrays. Any other object raises
+    ``TypeError`` before anything is written.
+    """
+    import io
+
+    import torch
+
+    buffer = io.BytesIO()  # serialised in memory: a full disk then raises OSError, not torch's RuntimeError
+    torch.save(_pack(tree), buffer)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buffer.getvalue())
+    return Path(path)
+
+
+def load_data(path: Path) -> Any:
+    """The tree written by :func:`save_data`, read with ``torch.load(weights_only=True)``: torch's restricted
+    unpickler builds tensors, containers and plain values only and refuses every other global (it raises
+    ``pickle.UnpicklingError`` naming it) before anything from the file runs."""
+    import warnings
+
+    import torch
+
+    with warnings.catch_warnings():  # a damaged file's pickle protocol draws a warning before the error it gets
+        warnings.simplefilter("ignore", UserWarning)
+        return _unpack(torch.load(path, map_location="cpu", weights_only=True))
+
+
+_ARRAY = "__ndarray__"
+
+
+def _pack(tree: Any) -> Any:
+    import numpy as np
+    import torch
+
+    if isinstance(tree, dict):
+        if not all(isinstance(k, (str, int)) for k in tree):
+            raise TypeError(f"save_data: dict keys must be strings or integers, got {list(tree)[:5]}")
+        return {k: _pack(v) for k, v in tree.items()}
+    if isinstance(tree, (list, tuple)):
+        return type(tree)(_pack(v) for v in tree)
+    if isinstance(tree, np.ndarray):
+        return {_ARRAY: torch.from_numpy(np.ascontiguousarray(tree).copy())}
+    if isinstance(tree, np.generic):
+        return tree.item()
+    if tree is None or isinstance(tree, (bool, int, float, str, torch.Tensor)):
+        return tree
+    raise TypeError(f"save_data: {type(tree).__name__} is not plain data")
+
+
+def _unpack(tree: Any) -> Any:
+    if isinstance(tree, dict):
+        if set(tree) == {_ARRAY}:
+            return tree[_ARRAY].numpy()
+        return {k: _unpack(v) for k, v in tree.items()}
+    if isinstance(tree, (list, tuple)):
+        return type(tree)(_unpack(v) for v in tree)
+    return tree

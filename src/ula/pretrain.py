@@ -3,7 +3,7 @@
 Layout of a pre-training directory::
 
     pretrain/
-      checkpoint/model.zip, replay.pkl, state.pkl, progress.json   latest resumable state
+      checkpoint/sac.pt, replay.npz, envs.pt, progress.json        latest resumable state
       checkpoint.next/, checkpoint.old/                            only while a checkpoint is being swapped in
       snapshots/policy_<steps>.pt                                   policies kept for rollouts
       tb/                                                           TensorBoard logs
@@ -30,8 +30,8 @@ from tqdm import tqdm
 from ula import envs
 from ula.checkpoint import Checkpoint
 from ula.errors import ArtifactError, ConfigError
-from ula.files import atomic_path
 from ula.reward import IntrinsicReward, RewardConfig
+from ula.sac_files import save_policy
 from ula.settings import NonNegative, Positive, PositiveFloat, Seed, settings
 
 
@@ -267,13 +267,12 @@ class Pretrainer:
 
     def save_snapshot(self, model) -> None:
         """Keep the current policy for the rollouts, as ``snapshots/policy_<steps>.pt``."""
-        with atomic_path(self.snapshots / f"policy_{int(model.num_timesteps):08d}.pt") as tmp:
-            model.policy.save(tmp)
+        save_policy(model.policy, self.snapshots / f"policy_{int(model.num_timesteps):08d}.pt")
 
     def resume(self):
         """The SAC model of the latest checkpoint, with the envs, the shared reward and every random generator as
         they were (:class:`ula.checkpoint.Checkpoint`); None if there is no checkpoint."""
-        model = self.checkpoint.load(self.env)
+        model = self.checkpoint.load(self.env, self._new_model)
         if model is not None:
             self.reward_fn = self.env.get_attr("reward_fn", [0])[0]
         return model
@@ -328,6 +327,5 @@ class Pretrainer:
             self.save_snapshot(model)  # the final policy, after its last update
             self.checkpoint.save(model, self.env)
             self.episode_objects = cb.episode_objects
-        with atomic_path(final) as tmp:
-            model.policy.save(tmp)
+        save_policy(model.policy, final)
         return final

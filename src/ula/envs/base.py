@@ -30,6 +30,13 @@ HAND_FLOOR_BIT = 2
 """Collision bit the hand floor and the fingers share (every other geom has contype = conaffinity = 1)."""
 OFF_TABLE_DEPTH = 0.05
 """m below the table top (z = 0) at which a loose body counts as off the table."""
+MUTABLE_MODEL_FIELDS = ("body_pos", "body_quat", "qpos0", "eq_data")
+"""The model arrays a task writes after it is built (placements move bodies and start poses, a grasp sets its
+weld's pose): :meth:`PandaTaskEnv.episode_state` holds them."""
+DERIVED_FIELDS = ("xpos", "xquat", "xmat", "xipos", "ximat", "geom_xpos", "geom_xmat", "site_xpos", "site_xmat")
+"""Positions MuJoCo derives from the state in each step's forward pass, from the state *before* that step's last
+integration. A task may read them between steps (the household's grasp does), so an episode's state holds them
+as they are instead of recomputing them."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +102,10 @@ class PandaTaskEnv(gym.Env):
     """The static body the default :meth:`apply_placement` moves (None: nothing to move)."""
     loose_bodies: tuple[str, ...] = ()
     """Bodies that can leave the table (a free ball, cup, box): :meth:`off_table` counts those that did."""
+
+    episode_attrs: ClassVar[tuple[str, ...]] = ()
+    """A subclass's attributes that change during an episode (subtasks done, a latch): plain data that
+    :meth:`episode_state` holds beside the physics."""
 
     hand_floor: bool = False
     """Whether the scene has the hand floor (:meth:`load_model`): the teleop box's floor made a surface the fingers
@@ -319,6 +330,57 @@ class PandaTaskEnv(gym.Env):
         """Where the arm's 7 joint positions and its 7 servo set-points sit in a :meth:`physics_state` vector
         (time, qpos, qvel, act, ...), for code that steps copies of the state without an env."""
         return 1 + self._arm_qpos, 1 + self.model.nq + self.model.nv + self._arm_act
+
+    def episode_state(self) -> dict[str, Any]:
+        """The episode in progress as plain data (arrays, numbers, strings, dicts), for a checkpoint to hold
+        without pickling the env: MuJoCo's integration state (all that ``mj_step`` needs to go on bit for bit),
+        the positions of :data:`DERIVED_FIELDS`, the model arrays of :data:`MUTABLE_MODEL_FIELDS`, the
+        placement, the gripper command, the episode random generator and :attr:`episode_attrs`.
+        :meth:`set_episode_state` puts an env of the same task into it."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, physics, spec)
+        rng = self._np_random
+        return {"physics": physics,
+                "derived": {f: getattr(self.data, f).copy() for f in DERIVED_FIELDS},
+                "warnings": self.data.warning.number.copy(),
+                "model": {f: getattr(self.model, f).copy() for f in MUTABLE_MODEL_FIELDS},
+                "placement": dict(self.placement), "gripper_open": bool(self.gripper_open),
+                "np_random": None if rng is None else rng.bit_generator.state,
+                "np_random_seed": self._np_random_seed,
+                "attrs": {a: getattr(self, a) for a in self.episode_attrs}}
+
+    def set_episode_state(self, state: dict[str, Any]) -> None:
+        """Continue the episode that :meth:`episode_state` saved (from an env of this task). Raises ``ValueError``
+        for a state whose arrays do not fit this env's model (another scene, or a damaged file)."""
+        def fit(name: str, value: Any, like: np.ndarray) -> np.ndarray:
+            value = np.asarray(value)
+            if value.shape != like.shape or not np.all(np.isfinite(value)):
+                raise ValueError(f"{name}: shape {value.shape} (model: {like.shape}) or not finite")
+            return value
+
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = fit("physics", state["physics"], np.empty(mujoco.mj_stateSize(self.model, spec)))
+        model = {f: fit(f, state["model"][f], getattr(self.model, f)) for f in MUTABLE_MODEL_FIELDS}
+        derived = {f: fit(f, state["derived"][f], getattr(self.data, f)) for f in DERIVED_FIELDS}
+        warnings = fit("warnings", state["warnings"], self.data.warning.number)
+        if set(state["attrs"]) != set(self.episode_attrs):
+            raise ValueError(f"episode attributes {sorted(state['attrs'])}, not {sorted(self.episode_attrs)}")
+        rng = None
+        if state["np_random"] is not None:
+            rng = np.random.Generator(np.random.PCG64())
+            rng.bit_generator.state = state["np_random"]  # raises ValueError for another generator's state
+        for f, value in model.items():
+            getattr(self.model, f)[:] = value
+        self.placement = {str(k): float(v) for k, v in state["placement"].items()}
+        self.gripper_open = bool(state["gripper_open"])
+        self._np_random, self._np_random_seed = rng, state["np_random_seed"]
+        mujoco.mj_setState(self.model, self.data, physics, spec)
+        for f, value in derived.items():
+            getattr(self.data, f)[:] = value
+        self.data.warning.number[:] = warnings
+        for a, value in state["attrs"].items():
+            setattr(self, a, value)
 
     def render(self):
         """An RGB frame of the overview camera. MuJoCo fixes its OpenGL backend when it is imported, from

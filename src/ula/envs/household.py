@@ -88,6 +88,7 @@ class HouseholdEnv(PandaTaskEnv):
     loose_bodies = FREE_BODIES
     task = TASKS["household"]
     placement_range = PLACEMENT_RANGE
+    episode_attrs = ("_starts", "_done", "_last_open")
 
     def __init__(self, gripper: str = "open", **kwargs: Any) -> None:
         super().__init__(gripper=gripper, **kwargs)
@@ -313,6 +314,7 @@ class HouseholdCupEnv(HouseholdEnv):
     entropy_names = (*HouseholdCarryEnv.entropy_names, "tilt")
     error_names = HouseholdCarryEnv.error_names
     task = TASKS["household-cup"]
+    episode_attrs = (*HouseholdEnv.episode_attrs, "poured", "_pour_at")
     poured = False
     """Whether the held cup has poured in this episode (latched at each ``info()``): the reach term's goal is then
     the bin instead of the bowl."""
