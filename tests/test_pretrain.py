@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+
 from ula import envs, seeds
 from ula.errors import ArtifactError, ConfigError
 from ula.files import load_data

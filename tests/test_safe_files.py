@@ -124,7 +124,7 @@ def test_a_crafted_snapshot_stops_ula_rollout_before_it_runs(run_dir, tmp_path):
     shutil.copytree(run_dir, out / "pretrain")
     write_torch_payload(out / "pretrain" / "snapshots" / "policy_00000400.pt", marker)
     proc = subprocess.run([sys.executable, "-m", "ula.cli", "rollout", "opening", "--out", str(out),
-                           "--rollout.n-pairs", "20"], capture_output=True, text=True)
+                           "--rollout.n-pairs", "20"], capture_output=True, text=True, check=False)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and proc.stderr.startswith("ula: error: "), proc.stderr
     assert "not only data" in proc.stderr
