@@ -235,10 +235,12 @@ def test_train_force_retrains(quick_run, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(quick_run / "datasets", out / "datasets")
     cfg = run_config.load_preset("quick", "opening", 0)
-    stale = pipeline.train(cfg, out, "ours")
-    stale.write_bytes(b"stale")  # its record still says: made with these settings from this dataset
-    assert pipeline.train(cfg, out, "ours").read_bytes() == b"stale"  # so it is kept
-    Decoder.load(pipeline.train(cfg, out, "ours", force=True), env_id="ula/Opening-v0")  # force: trained anew
+    made = pipeline.train(cfg, out, "ours")
+    inode = made.stat().st_ino
+    assert pipeline.train(cfg, out, "ours").stat().st_ino == inode  # its record matches: kept
+    forced = pipeline.train(cfg, out, "ours", force=True)
+    assert forced.stat().st_ino != inode  # force: trained anew (and written anew, atomically)
+    Decoder.load(forced, env_id="ula/Opening-v0")
 
 
 def test_presets_resolve_env_and_seed():

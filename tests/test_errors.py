@@ -43,9 +43,13 @@ DOOR = Path(__file__).resolve().parents[1] / "examples" / "scenes" / "door"
     ("not-an-integer", ["run", "opening", "--seed", "x"], "argument --seed: expected an integer, got 'x'"),
     ("seed-out-of-range", ["run", "opening", "--seed", "-1"], "argument --seed: must be in [0, 2147483647]"),
     ("seed-out-of-range", ["eval", "opening", "--decoder", "d.pt", "--placement-seed", "-5"], "--placement-seed"),
-    ("count-below-one", ["eval", "opening", "--decoder", "d.pt", "--placements", "0"], "--placements: must be >= 1"),
-    ("count-below-one", ["reproduce", "--jobs", "0"], "--jobs: must be >= 1"),
-    ("count-below-one", ["demos", "opening", "--kind", "teleop", "--pairs", "0"], "--pairs: must be >= 1"),
+    ("count-out-of-range", ["eval", "opening", "--decoder", "d.pt", "--placements", "0"],
+     "--placements: must be in [1, 10000], got 0"),
+    ("count-out-of-range", ["eval", "opening", "--decoder", "d.pt", "--placements", "1" + "0" * 23],
+     "--placements: must be in [1, 10000]"),
+    ("count-out-of-range", ["reproduce", "--jobs", "0"], "--jobs: must be in [1, 1000000], got 0"),
+    ("count-out-of-range", ["demos", "opening", "--kind", "teleop", "--pairs", "0"], "--pairs: must be in [1, 1000000]"),
+    ("rate-out-of-range", ["teleop", "opening", "--rate", "1e300"], "--rate: must be <= 100"),
     ("not-finite", ["demos", "opening", "--kind", "teleop", "--sigma", "nan"], "--sigma: must be finite"),
     ("not-finite", ["teleop", "opening", "--rate", "inf"], "--rate: must be finite"),
     ("number-out-of-range", ["teleop", "opening", "--deadband", "1.5"], "--deadband: must be < 1"),
@@ -54,6 +58,10 @@ DOOR = Path(__file__).resolve().parents[1] / "examples" / "scenes" / "door"
     ("invalid-choice", ["demos", "opening", "--kind", "puppet"], "argument --kind: invalid choice"),
     ("reset-option", ["teleop", "opening", "--mode", "end-effector", "--reset", "opening"], "--reset takes KEY=NUMBER"),
     ("reset-option", ["teleop", "opening", "--mode", "end-effector", "--reset", "opening=nan"], "a finite number"),
+    ("reset-option", ["teleop", "opening", "--mode", "end-effector", "--reset", "bogus=1"],
+     "--reset bogus: not a reset option of opening; its options: gripper_open, opening"),
+    ("decoder-with-end-effector", ["teleop", "opening", "--mode", "end-effector", "--decoder", "d.pt"],
+     "--decoder is for latent mode"),
     ("config-flag-unknown", ["rollout", "opening", "--rollout.n-pairz", "3"], "Unrecognized options: --rollout.n-pairz"),
     ("config-flag-wrong-type", ["rollout", "opening", "--rollout.n-pairs", "abc"],
      "Error parsing --rollout.n-pairs: invalid literal for int()"),
@@ -71,6 +79,8 @@ def test_command_line(capsys, tmp_path, monkeypatch, row, argv, fragment):
     ("unknown-environment", ["run", "juggling"], "unknown environment 'juggling'"),
     ("unknown-environment", ["reproduce", "--envs", "juggling"], "juggling"),
     ("unknown-method", ["reproduce", "--methods", "telepathy"], "telepathy"),
+    ("reproduce-nothing", ["reproduce", "--envs", ","], "needs at least one environment and one method"),
+    ("reproduce-nothing", ["reproduce", "--methods", " , "], "needs at least one environment and one method"),
 ])
 def test_unknown_names_are_refused_before_any_work(capsys, tmp_path, row, argv, fragment):
     out = tmp_path / "out"
@@ -83,6 +93,12 @@ def test_unknown_names_are_refused_before_any_work(capsys, tmp_path, row, argv, 
     ("preset-not-json", "{not json", "is not valid JSON"),
     ("preset-not-an-object", "[1, 2]", "must hold a JSON object"),
     ("preset-unknown-base", '{"base": "fastest"}', "'base' must be one of default, serial, quick, reproduce"),
+    ("preset-unknown-base", '{"base": ["quick"]}', "'base' must be one of default, serial, quick, reproduce"),
+    ("preset-unknown-base", '{"base": {"a": 1}}', "'base' must be one of default, serial, quick, reproduce"),
+    ("preset-too-deep", "[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    ("preset-argument-field", '{"pretrain": {"seed": 3}}', "pretrain.seed is set by the command's --seed"),
+    ("preset-argument-field", '{"rollout": {"seed": 3}}', "rollout.seed is set by the command's --seed"),
+    ("preset-argument-field", '{"pretrain": {"env": "pouring"}}', "pretrain.env is set by the command's ENV argument"),
     ("preset-unknown-field", '{"pretrain": {"sac": {"hiden": [8]}}}', ("unknown config field 'pretrain.sac.hiden'; "
                                                                        "known: batch_size")),
     ("preset-wrong-type", '{"pretrain": {"total_steps": "900"}}', ("pretrain.total_steps: input should be a valid "
@@ -113,6 +129,13 @@ def test_preset_files(capsys, tmp_path, row, text, fragment):
     line = ula(capsys, "run", "opening", "--preset", preset, "--out", tmp_path / "out")
     assert fragment in line
     assert not (tmp_path / "out" / "pretrain").exists()  # refused before any work
+
+
+def test_preset_not_utf8(capsys, tmp_path):
+    preset = tmp_path / "p.json"
+    preset.write_bytes(b'{"base": "quick\xff"}')
+    assert "is not UTF-8 text" in ula(capsys, "run", "opening", "--preset", preset, "--out", tmp_path / "out")
+    assert not (tmp_path / "out").exists()
 
 
 def test_unknown_preset_name(capsys, tmp_path):
@@ -247,6 +270,17 @@ def test_decoder_files(capsys, tmp_path, decoder_file, row, spoil, fragment):
                                                                                == 5, np.nan, a)), "holds NaN or inf"),
     ("dataset-wrong-shape", lambda p: _edit_h5(p, "observations", lambda a: a[:, :-1]), "has shape"),
     ("dataset-newer-format", lambda p: _set_attr(p, "format_version", 99), "format version 99"),
+    ("dataset-layout", lambda p: _set_attr(p, "state_layout", json.dumps({"names": 5})), "corrupt or unreadable"),
+    ("dataset-layout", lambda p: _set_attr(p, "state_layout", json.dumps(
+        {"names": ["a"], "object_slice": ["x", 1], "entropy_slice": [0, 1], "error_slice": [0, 1]})), "object_slice"),
+    ("dataset-empty", lambda p: [_edit_h5(p, n, lambda a: a[:0]) for n in
+                                 ("observations", "actions", "next_observations", "episode")],
+     "holds no pairs"),
+    ("dataset-not-numbers", lambda p: _edit_h5(p, "actions", lambda a: a.astype("S8")), "not real numbers"),
+    ("dataset-out-of-range", lambda p: _edit_h5(p, "observations", lambda a: np.where(
+        np.arange(a.size).reshape(a.shape) == 3, 1e300, a)), "beyond any task's state"),
+    ("dataset-other-env", lambda p: _set_attr(p, "env_id", "ula/Pouring-v0"), ("is for 'ula/Pouring-v0', not "
+                                                                              "'ula/Opening-v0'")),
 ])
 def test_dataset_files(capsys, tmp_path, synthetic_dataset, row, spoil, fragment):
     path = tmp_path / "run" / "datasets" / "ours.h5"

@@ -58,8 +58,11 @@ def finite_float(low: float | None = None, high: float | None = None, *, above: 
 
 seed = int_in(0, MAX_SEED)
 """argparse type of a seed."""
-count = int_in(1)
-"""argparse type of a count (>= 1)."""
+MAX_COUNT = 1_000_000
+"""Largest count a flag takes (placements, workers, pairs, seeds, participants): beyond it a value is a typo, and
+would only exhaust memory or time before any output."""
+count = int_in(1, MAX_COUNT)
+"""argparse type of a count, in [1, :data:`MAX_COUNT`]."""
 
 
 def writable_dir(path: Path, flag: str = "--out") -> Path:

@@ -123,13 +123,10 @@ class Checkpoint:
         for aside in (nxt, old):
             shutil.rmtree(aside, ignore_errors=True)
 
-    def load(self, vec_env, new_model: Callable[[], Any]):
-        """The SAC model of the latest checkpoint (a fresh one from ``new_model``, filled with the saved state), its
-        envs' states put into ``vec_env`` and every random generator restored; None if there is no checkpoint.
-        Raises :class:`ArtifactError` for one that is damaged, was made with other settings (those in
-        :data:`RESUMABLE_CHANGES` aside), or is an older ula's pickled checkpoint (never read)."""
-        import torch
-
+    def check(self) -> int | None:
+        """The steps of the latest checkpoint, None if there is none; raises :class:`ArtifactError` for one this run
+        may not resume (another env or other settings, a damaged ``progress.json``, an older ula's pickles). Reads
+        only ``progress.json``, so a run can be refused before it writes anything."""
         self.settle()
         legacy = [n for n in LEGACY_FILES if (self.folder / n).exists()]
         if legacy:
@@ -152,6 +149,18 @@ class Checkpoint:
             raise ArtifactError(f"checkpoint in {self.folder} was made with other settings ({', '.join(changed)}); "
                                 "resuming would mix them in one run: use another --out, or the settings it was made "
                                 "with")
+        return steps
+
+    def load(self, vec_env, new_model: Callable[[], Any]):
+        """The SAC model of the latest checkpoint (a fresh one from ``new_model``, filled with the saved state), its
+        envs' states put into ``vec_env`` and every random generator restored; None if there is no checkpoint.
+        Raises :class:`ArtifactError` for one that is damaged, was made with other settings (those in
+        :data:`RESUMABLE_CHANGES` aside), or is an older ula's pickled checkpoint (never read)."""
+        import torch
+
+        steps = self.check()
+        if steps is None:
+            return None
         try:
             sac, envs = load_data(self.folder / "sac.pt"), load_data(self.folder / "envs.pt")
             model = new_model()

@@ -20,14 +20,20 @@ Errors print one line (``ula: error: ...``) and exit with status 2; no traceback
 from __future__ import annotations
 
 import argparse
+import hashlib
 import signal
 import sys
 import threading
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
-from ula.arguments import apply_config_flags, count, finite_float, is_config_flag, seed, writable_dir
+from ula.arguments import apply_config_flags, count, finite_float, int_in, is_config_flag, seed, writable_dir
 from ula.errors import ConfigError, UlaError
+from ula.files import run_lock
+from ula.settings import MAX_PLACEMENTS
+
+if TYPE_CHECKING:
+    from ula.config import RunConfig
 
 STAGES = ("run", "pretrain", "rollout", "train", "eval")
 """Commands that take a preset, and so config-field flags."""
@@ -51,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
                            "--pretrain.sac.n-steps 3 --rollout.n-pairs 20000; --config-help lists every field with "
                            "its documentation and its value in the preset.")
         p.add_argument("env", help="environment name (e.g. opening)")
-        p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
+        p.add_argument("--out", type=Path, default=None, help="run directory (default: runs/ENV)")
         p.add_argument("--seed", type=seed, default=0, help="seed of every stage")
         p.add_argument("--preset", default="default", help="preset name (default, serial, quick, reproduce) or JSON file")
         return p
@@ -65,7 +71,7 @@ def _parser() -> argparse.ArgumentParser:
     p = stage("eval", "evaluate a decoder with the simulated human")
     p.add_argument("--decoder", type=Path, required=True, help="decoder file (.pt)")
     p.add_argument("--placement-seed", type=seed, default=None, help="seed of the evaluation placements")
-    p.add_argument("--placements", type=count, default=None, help="number of placements")
+    p.add_argument("--placements", type=int_in(1, MAX_PLACEMENTS), default=None, help="number of placements")
     p.add_argument("--workers", type=count, default=None,
                    help="processes the episodes are shared among (default: every core; results do not depend on it)")
     p = sub.add_parser("reproduce", help="every environment x method x seed of the paper's comparison, then a report")
@@ -88,7 +94,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sigma", type=finite_float(0.0), default=0.0, help="std of Gaussian action noise, rad/s (0, 0.01, 0.1)")
     p.add_argument("--pairs", type=count, default=None, help="state-action pairs (default: the paper's size)")
     p.add_argument("--seed", type=seed, default=0, help="seed of participants, placements, goals and noise")
-    p.add_argument("--out", type=Path, default=Path("runs/opening"), help="run directory")
+    p.add_argument("--out", type=Path, default=None, help="run directory (default: runs/ENV)")
     p = sub.add_parser("export", help="decoders as ONNX graphs (normalisation, deadband and limits included), or "
                        "datasets as LeRobotDatasets")
     p.add_argument("source", type=Path, help="a decoder file (.pt), a dataset file (.h5), or a run directory (every "
@@ -107,12 +113,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    from ula import envs, pipeline, provenance
-    from ula.config import load_preset, to_dict
-    from ula.files import write_json_atomic
-    from ula.processes import available_cores
+    from ula import envs
+    from ula.config import load_preset
 
     if args.command == "teleop":
         from ula.teleop import cli as teleop_cli
@@ -126,15 +128,19 @@ def _dispatch(args: argparse.Namespace) -> int:
         from ula.experiments import preset, reproduce
 
         def split(value: str | None) -> tuple[str, ...] | None:
-            return tuple(x.strip() for x in value.split(",") if x.strip()) if value else None
+            return None if value is None else tuple(x.strip() for x in value.split(",") if x.strip())
 
         grid = preset(args.preset, envs=split(args.envs), methods=split(args.methods), seeds=args.seeds,
                       demo_noise=args.demo_noise)
-        summary = reproduce(grid, writable_dir(args.out), jobs=args.jobs, ray=args.ray)
+        out = writable_dir(args.out)
+        with run_lock(out):
+            summary = reproduce(grid, out, jobs=args.jobs, ray=args.ray)
         return 1 if summary["failed"] or summary["blocked"] else 0
     if args.command == "export":
         return _export(args)
     envs.env_id(args.env)  # unknown env: one clear error before any work
+    if args.out is None:
+        args.out = Path("runs") / Path(args.env).name
     if args.command == "demos":
         return _demos(args)
     config = load_preset(args.preset, args.env, args.seed)
@@ -148,8 +154,23 @@ def _dispatch(args: argparse.Namespace) -> int:
             raise ConfigError(f"the environment is the ENV argument ('{args.env}'), not --pretrain.env")
         preset = f"{args.preset} {' '.join(args.config_flags)}"
     out: Path = writable_dir(args.out)  # after every check of the settings: a refused run leaves nothing
+    with run_lock(out):
+        return _stage(args, config, preset, out)
+
+
+def _stage(args: argparse.Namespace, config: RunConfig, preset: str, out: Path) -> int:
+    """Run one of :data:`STAGES` into ``out`` (held by this process)."""
+    import dataclasses
+
+    from ula import pipeline, provenance
+    from ula.config import to_dict
+    from ula.files import write_json_atomic
+    from ula.processes import available_cores
+
     if args.command == "run":
-        pipeline.run(config, out, preset=preset)
+        from ula.config import SMOKE_TESTS, base_of
+
+        pipeline.run(config, out, preset=preset, smoke_test=base_of(args.preset) in SMOKE_TESTS)
     elif args.command == "pretrain":
         pipeline.pretrain(config, out)
     elif args.command == "rollout":
@@ -162,22 +183,34 @@ def _dispatch(args: argparse.Namespace) -> int:
             ecfg = dataclasses.replace(ecfg, placement_seed=args.placement_seed)
         if args.placements is not None:
             ecfg = dataclasses.replace(ecfg, n_placements=args.placements)
+        path = out / _eval_name(args.decoder, ecfg.placement_seed)
         result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg,
                                            workers=args.workers or available_cores())
-        path = out / f"eval_{args.decoder.stem}_{ecfg.placement_seed}.json"
         write_json_atomic(path, {"decoder": str(args.decoder), "preset": preset, "eval": to_dict(ecfg),
                                  "machine": provenance.machine(), **result})
         print(f"{pipeline.error_summary(args.env, result)} over {result['n']} episodes -> {path}")
     return 0
 
 
+def _eval_name(decoder: Path, placement_seed: int) -> str:
+    """The file name of ``ula eval``'s result: ``eval_<decoder stem>_<seed>.json``, the stem cut to 80 characters
+    and a hash of the whole stem added where it is longer, so that a long decoder name cannot make the result
+    unwritable after the whole evaluation."""
+    stem = decoder.stem
+    if len(stem.encode("utf-8", "surrogateescape")) > 80:
+        digest = hashlib.sha256(stem.encode("utf-8", "surrogateescape")).hexdigest()[:12]
+        stem = f"{stem.encode('utf-8', 'surrogateescape')[:80].decode('utf-8', 'ignore')}-{digest}"
+    return f"eval_{stem}_{placement_seed}.json"
+
+
 def _demos(args: argparse.Namespace) -> int:
     from ula import data, demos, pipeline
 
     n = args.pairs if args.pairs is not None else demos.DEFAULT_PAIRS[args.kind]
-    writable_dir(args.out)
-    dataset = demos.collect_demos(args.env, args.kind, n, seed=args.seed, sigma=args.sigma)
-    path = dataset.save(args.out / "datasets" / demos.dataset_name(args.kind, args.sigma))
+    out = writable_dir(args.out)
+    with run_lock(out):
+        dataset = demos.collect_demos(args.env, args.kind, n, seed=args.seed, sigma=args.sigma)
+        path = dataset.save(out / "datasets" / demos.dataset_name(args.kind, args.sigma))
     cov = data.coverage(dataset, pipeline.coverage_edges(args.env))
     print(f"dataset {path} ({args.kind}, sigma {args.sigma:g}):\n{data.format_coverage(cov)}")
     return 0
@@ -198,7 +231,7 @@ def _export(args: argparse.Namespace) -> int:
     else:
         files, out = [source], args.out or source.parent
     decoders = [latent.Decoder.load(f) for f in files]  # every file checked before anything is written
-    writable_dir(out)
+    writable_dir(_not_in_package(out, args.out is None))
     for path, decoder in zip(files, decoders):
         target = out / f"{path.stem}.onnx"
         check = onnx_decoder.export(decoder, target, source=path)
@@ -207,10 +240,23 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _not_in_package(out: Path, default: bool) -> Path:
+    """``out``, unless it is the default output folder and lies inside the installed ula package (exporting a
+    decoder that ships with ula): an export is never written among the package's own files."""
+    import ula
+
+    package = Path(ula.__file__).resolve().parent
+    if default and out.resolve().is_relative_to(package):
+        raise ConfigError(f"{out} is inside the installed ula package; name the export's folder with --out")
+    return out
+
+
 def _export_datasets(source: Path, out: Path | None) -> int:
     from ula import lerobot_dataset
     from ula.demos import DemoDataset
     from ula.errors import ArtifactError
+
+    default = out is None
 
     if source.is_dir():
         files = sorted((source / "datasets").glob("*.h5"))
@@ -223,7 +269,7 @@ def _export_datasets(source: Path, out: Path | None) -> int:
         files, out = [source], out or source.parent
     for path in files:  # every file checked before anything is written
         DemoDataset.load(path)
-    writable_dir(out)
+    writable_dir(_not_in_package(out, default))
     lerobot_dataset.library()  # and the optional extra
     for path in files:
         target = lerobot_dataset.export_dataset(path, out)
@@ -241,6 +287,9 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ula`` console script."""
+    for stream in (sys.stdout, sys.stderr):  # a path of non-UTF-8 bytes is printed escaped, never a traceback
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     parser = _parser()
     try:
         args, extra = parser.parse_known_args(argv)

@@ -96,11 +96,25 @@ def _reproduce() -> RunConfig:
 
 PRESETS: dict[str, typing.Callable[[], RunConfig]] = {"default": _default, "serial": _serial, "quick": _quick,
                                                        "reproduce": _reproduce}
+SMOKE_TESTS = ("quick",)
+"""Presets that only check that every stage runs: their errors say nothing about the method."""
+
+
+def base_of(preset: str) -> str:
+    """The named preset a preset (a name, or a JSON file already read by :func:`load_preset`) starts from."""
+    if preset in PRESETS:
+        return preset
+    return str(json.loads(Path(preset).read_bytes().decode("utf-8")).get("base", "default"))
 
 
 def override(config: RunConfig, changes: dict[str, Any]) -> RunConfig:
     """A copy of ``config`` with the (nested) fields of ``changes`` applied, checked as a preset file is."""
     return parse(RunConfig, config, changes)
+
+
+ARGUMENT_FIELDS = (("pretrain", "env"), ("pretrain", "seed"), ("rollout", "seed"), ("latent", "seed"))
+"""Fields the command line sets (ENV and ``--seed``): a preset file that sets them is refused, since the command's
+values would replace them unseen."""
 
 
 def load_preset(preset: str, env: str, seed: int) -> RunConfig:
@@ -112,14 +126,24 @@ def load_preset(preset: str, env: str, seed: int) -> RunConfig:
         if not path.exists():
             raise ConfigError(f"unknown preset '{preset}'; use one of {', '.join(PRESETS)} or a JSON file path")
         try:
-            changes = json.loads(path.read_text())
+            changes = json.loads(path.read_bytes().decode("utf-8"))
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"preset file {path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
         except json.JSONDecodeError as exc:
-            raise ConfigError(f"preset file {path} is not valid JSON ({exc})") from exc
+            raise ConfigError(f"preset file {path} is not valid JSON ({exc})") from None
+        except RecursionError:
+            raise ConfigError(f"preset file {path} is nested too deeply to be a preset") from None
+        except OSError as exc:
+            raise ConfigError(f"preset file {path} cannot be read ({exc.strerror})") from None
         if not isinstance(changes, dict):
             raise ConfigError(f"preset file {path} must hold a JSON object")
         base = changes.pop("base", "default")
-        if base not in PRESETS:
-            raise ConfigError(f"preset field 'base' must be one of {', '.join(PRESETS)}, got {base!r}")
+        if not isinstance(base, str) or base not in PRESETS:
+            raise ConfigError(f"preset field 'base' must be one of {', '.join(PRESETS)}, got {base!r:.80}")
+        for section, name in ARGUMENT_FIELDS:
+            if isinstance(changes.get(section), dict) and name in changes[section]:
+                raise ConfigError(f"preset file {path}: {section}.{name} is set by the command's "
+                                  f"{'ENV argument' if name == 'env' else '--seed'}, not by a preset")
         config = PRESETS[base]()
     try:
         config = override(_scene_defaults(config, env), changes)

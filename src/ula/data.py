@@ -29,19 +29,24 @@ import ula
 from ula import envs, seeds
 from ula.errors import ArtifactError
 from ula.files import atomic_path
-from ula.settings import Positive, Seed, settings
+from ula.settings import Positive, Seed, at_most, settings
 
 FORMAT = "ula-dataset"
 FORMAT_VERSION = 1
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
+MAX_ABS = 1e3
+"""Bound on every number of a dataset: task states are joint angles and object positions and angles (within
++-10, the observation space), actions joint speeds (rad/s). A larger value is damage, and normalising it would
+train a decoder of NaN."""
+
 
 @settings
 class RolloutConfig:
     """How a dataset is collected from a policy."""
 
-    n_pairs: Positive = 14_000
+    n_pairs: at_most(10_000_000) = 14_000
     """State-action pairs to collect (the paper's |D| for Ours is ~14k)."""
     n_snapshots: Positive = 5
     """Roll out the last this-many pre-training snapshots (equal shares): one frozen policy collapses to one
@@ -118,14 +123,20 @@ class Dataset:
                     source=json.loads(f.attrs["source"]),
                     off_table=f["off_table"][:].astype(np.int64) if "off_table" in f else None,
                 )
-        except (OSError, KeyError, ValueError) as exc:
-            raise ArtifactError(f"dataset file {path} is corrupt or unreadable ({exc})") from exc
+        except (OSError, KeyError, ValueError, TypeError) as exc:  # TypeError: attributes of the wrong types
+            raise ArtifactError(f"dataset file {path} is corrupt or unreadable ({type(exc).__name__}: {exc})") from exc
         dataset.check(path)
         return dataset
 
     def check(self, path: Path | str = "dataset") -> None:
         """Refuse arrays of inconsistent shapes or with NaN/inf: they would train a decoder that commands nonsense."""
         n, dims = len(self.actions), len(self.layout.names)
+        if n == 0:
+            raise ArtifactError(f"dataset file {path} holds no pairs; collect the dataset again")
+        for name in ("observations", "actions", "next_observations", "episode"):
+            dtype = getattr(self, name).dtype
+            if not (np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer)):
+                raise ArtifactError(f"dataset file {path}: /{name} holds {dtype} values, not real numbers")
         shapes = {"observations": (n, dims), "next_observations": (n, dims), "episode": (n,)}
         if self.off_table is not None:
             shapes["off_table"] = (n,)
@@ -136,8 +147,13 @@ class Dataset:
                 raise ArtifactError(f"dataset file {path}: /{name} has shape {getattr(self, name).shape}, not "
                                     f"{shape} (state layout of {dims} values)")
         for name in ("observations", "actions", "next_observations"):
-            if not np.all(np.isfinite(getattr(self, name))):
+            values = getattr(self, name)
+            if not np.all(np.isfinite(values)):
                 raise ArtifactError(f"dataset file {path}: /{name} holds NaN or inf; collect the dataset again")
+            if np.abs(values).max() > MAX_ABS:
+                raise ArtifactError(f"dataset file {path}: /{name} holds values up to {np.abs(values).max():.3g}, "
+                                    f"beyond any task's state or joint speed (|x| <= {MAX_ABS:g}); collect the "
+                                    "dataset again")
 
 
 def sac_policy(path: Path, deterministic: bool, seed: int = 0) -> Policy:

@@ -17,7 +17,7 @@ from ula.envs import registry
 from ula.human import HumanConfig, SimulatedHuman, run_episode
 from ula.latent import DecoderFile
 from ula.processes import worker_init
-from ula.settings import Positive, Seed, settings
+from ula.settings import MAX_PLACEMENTS, Positive, Seed, at_most, settings
 
 EFFORT = ("input_changes", "searches", "detours")
 """What the simulated human spent per episode (:func:`ula.human.run_episode`): input changes a person would
@@ -28,7 +28,7 @@ make, and two-stroke searches made and plans followed, which a person could not.
 class EvalConfig:
     """Which episodes the simulated human drives."""
 
-    n_placements: Positive = 10
+    n_placements: at_most(MAX_PLACEMENTS) = 10
     """Object placements drawn from p(M) with ``placement_seed``."""
     placement_seed: Seed = seeds.EVAL_PLACEMENTS
     """Seed of the placements (pre-training, rollouts and selection use seeds below it, :mod:`ula.seeds`)."""
@@ -47,7 +47,7 @@ class SelectConfig:
     candidates: Positive = 1
     """Autoencoders per dataset; candidate i trains with seed ``seeds.candidate(latent.seed, i)``
     (1: no selection)."""
-    n_placements: Positive = 3
+    n_placements: at_most(MAX_PLACEMENTS) = 3
     """Placements the candidates are scored on."""
     placement_seed: Annotated[int, Field(ge=0, lt=seeds.EVAL_PLACEMENTS)] = seeds.SELECT_PLACEMENTS
     """Seed of those placements (below ``seeds.EVAL_PLACEMENTS``, where the evaluation placements start)."""

@@ -62,6 +62,27 @@ def atomic_dir(path: Path) -> Iterator[Path]:
         shutil.rmtree(old, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def run_lock(folder: Path) -> Iterator[None]:
+    """Hold ``folder/.ula.lock`` for the block: a second ula writing into the same folder is refused at once
+    (:class:`ula.errors.ConfigError`) instead of racing this one over its files. The operating system drops the
+    lock when the process ends, a kill included, so a stale lock file never blocks a later run."""
+    from filelock import FileLock, Timeout
+
+    from ula.errors import ConfigError
+
+    lock = FileLock(Path(folder) / ".ula.lock", timeout=0)
+    try:
+        lock.acquire()
+    except Timeout:
+        raise ConfigError(f"{folder} is in use by another ula process; wait for it to finish or use another "
+                          "--out") from None
+    try:
+        yield
+    finally:
+        lock.release()
+
+
 def write_text_atomic(path: Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (synced to disk before the rename); returns ``path``."""
     with atomic_path(path) as tmp, open(tmp, "w") as f:

@@ -23,12 +23,19 @@ from ula.data import Dataset
 from ula.envs import StateLayout, registry, robot
 from ula.errors import ArtifactError, ConfigError
 from ula.files import atomic_path
-from ula.settings import NonNegativeFloat, Positive, PositiveFloat, Seed, settings
+from ula.settings import NonNegativeFloat, Positive, PositiveFloat, Seed, at_most, settings
 
 FORMAT = "ula-decoder"
 FORMAT_VERSION = 1
 _META_ARRAYS = ("qd_limit", "s_mean", "s_std", "a_mean", "a_std", "z_center", "z_half_range", "deadband")
 """Numbers of a decoder file's metadata that commands are computed from (all must be finite)."""
+
+
+def _finite(meta: dict[str, Any], state_dict: dict[str, torch.Tensor]) -> bool:
+    """Whether every number commands are computed from (:data:`_META_ARRAYS`, the weights) is finite."""
+    numbers = [np.asarray(meta.get(k, 0.0), dtype=float) for k in _META_ARRAYS] + [v.numpy() for v in
+                                                                                   state_dict.values()]
+    return all(np.all(np.isfinite(x)) for x in numbers)
 
 
 @settings
@@ -37,7 +44,7 @@ class LatentConfig:
 
     latent_dim: Annotated[int, Field(ge=1, le=2)] = 1
     """Size of z (the joystick's degrees of freedom: 1 or 2)."""
-    hidden: tuple[Positive, ...] = (64, 64)
+    hidden: tuple[at_most(4096), ...] = (64, 64)
     """Hidden layer sizes of encoder and decoder."""
     epochs: Positive = 300
     """Passes over the dataset."""
@@ -113,6 +120,17 @@ class DecoderFile:
             raise ConfigError(f"decoder got {len(z)} inputs z but {len(states)} states")
         return z, states
 
+    def origin(self) -> str:
+        """What the decoder was made from, read from its metadata, for people (e.g. "ours, run seed 6, from 5
+        pre-training snapshots")."""
+        source = self.meta.get("dataset_source") or {}
+        parts = [str(source.get("method", "unknown method")), f"run seed {source.get('seed', '?')}"]
+        if source.get("files"):
+            parts.append(f"from {len(source['files'])} pre-training snapshots")
+        elif source.get("policy"):
+            parts.append(f"from {source['policy']} data")
+        return ", ".join(parts)
+
     def check_env(self, env_id: str, layout: StateLayout) -> None:
         """Raise if this decoder was made for another environment or state layout."""
         if not registry.drives(self.env_id, env_id):
@@ -152,7 +170,12 @@ class Decoder(DecoderFile):
         return a
 
     def save(self, path: Path) -> Path:
+        """Write the decoder file; refuses (:class:`ArtifactError`, nothing written) weights or normalisation that
+        are not finite: a diverged training must not leave a decoder a later stage trusts."""
         path = Path(path)
+        if not _finite(self.meta, self.net.state_dict()):
+            raise ArtifactError(f"decoder {path} not saved: its weights or normalisation hold NaN or inf (training "
+                                f"diverged, reconstruction loss {self.meta.get('train_loss')}); check the dataset")
         with atomic_path(path) as tmp:
             torch.save({"meta": self.meta, "state_dict": self.net.state_dict()}, tmp)
         return path
@@ -179,9 +202,7 @@ class Decoder(DecoderFile):
         except Exception as exc:  # torch / pickle raise many types for a damaged file
             raise ArtifactError(f"decoder file {path} is corrupt ({type(exc).__name__}); retrain it with "
                                 "`ula train`") from exc
-        numbers = [np.asarray(meta.get(k, 0.0), dtype=float) for k in _META_ARRAYS] + [
-            v.numpy() for v in blob["state_dict"].values()]
-        if not all(np.all(np.isfinite(x)) for x in numbers):
+        if not _finite(meta, blob["state_dict"]):
             raise ArtifactError(f"decoder file {path} holds NaN or inf weights or normalisation; retrain it with "
                                 "`ula train`")
         decoder = cls(net, meta)

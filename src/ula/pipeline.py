@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from ula import data, decoders, envs, latent, provenance, seeds
+from ula.checkpoint import Checkpoint
 from ula.config import RunConfig, to_dict
 from ula.data import RolloutConfig
 from ula.envs import registry
@@ -178,6 +179,10 @@ def _train_one(config: RunConfig, method: str, seed: int, dataset_file: Path, pa
     if _reusable(path, made_with, [dataset_file], force):
         return path
     dataset = data.Dataset.load(dataset_file)
+    want = envs.env_id(config.pretrain.env)
+    if dataset.env_id != want:
+        raise ArtifactError(f"dataset file {dataset_file} is for '{dataset.env_id}', not '{want}'; collect this task's "
+                            "with `ula rollout`, or name its task")
     task = registry.task(config.pretrain.env)
     cfg = dataclasses.replace(config.latent, latent_dim=task.latent_dim, seed=seed)
     decoder, stats = latent.train(dataset, cfg, task.qd_limit)
@@ -232,15 +237,17 @@ def _ablation(config: RunConfig, out: Path) -> tuple[dict[str, Any], dict[str, f
     return result, timings
 
 
-def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]:
+def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool = False) -> dict[str, Any]:
     """Pre-train, roll out, train and evaluate 'ours' and the random-policy ablation; writes results.json.
 
     The ablation needs no pre-training, so it runs in a second process beside it (pre-training keeps one core
     busy with one torch thread); ours is then evaluated on every core, beside the ablation's evaluation if that is
-    still running. ``timings_s["total"]`` is the wall time of the whole run.
+    still running. ``timings_s["total"]`` is the wall time of the whole run. A ``smoke_test`` run (the ``quick``
+    preset) says in its results and its last line that its errors mean nothing.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    Checkpoint(out / "pretrain", config.pretrain).check()  # a checkpoint it may not resume: refused, nothing written
     write_json_atomic(out / "config.json", to_dict(config))
     env_name = config.pretrain.env
     timings: dict[str, float] = {}
@@ -280,8 +287,13 @@ def run(config: RunConfig, out: Path, preset: str = "default") -> dict[str, Any]
         "machine": provenance.machine(),
         "cpu_s": cpu.read(),
     }
+    if smoke_test:
+        results["note"] = (f"preset '{preset}' is a smoke test: every stage ran, nothing was learned, and these errors "
+                           "say nothing about the method (its results come from the default preset)")
     write_json_atomic(out / "results.json", results)
     for method in METHODS:
         _log(f"{method:>7}: {error_summary(config.pretrain.env, methods[method])} (n={methods[method]['n']})")
+    if smoke_test:
+        _log(results["note"])
     _log(f"results: {out / 'results.json'} (total {timings['total']} s)")
     return results

@@ -32,20 +32,20 @@ from ula.checkpoint import Checkpoint
 from ula.errors import ArtifactError, ConfigError
 from ula.reward import IntrinsicReward, RewardConfig
 from ula.sac_files import save_policy
-from ula.settings import NonNegative, Positive, PositiveFloat, Seed, settings
+from ula.settings import NonNegative, Positive, PositiveFloat, Seed, at_most, settings
 
 
 @settings
 class SACConfig:
     """Soft Actor-Critic settings (stable-baselines3)."""
 
-    hidden: tuple[Positive, ...] = (128, 128)
+    hidden: tuple[at_most(4096), ...] = (128, 128)
     """Hidden layer sizes of actor and critics."""
     learning_rate: PositiveFloat = 3e-4
     """Adam learning rate."""
     batch_size: Positive = 256
     """Minibatch size."""
-    buffer_size: Positive = 100_000
+    buffer_size: at_most(10_000_000) = 100_000
     """Replay buffer capacity (transitions); ~11 MB per 100k in checkpoints."""
     learning_starts: NonNegative = 1_000
     """Random-action steps before the first update."""

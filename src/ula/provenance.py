@@ -1,10 +1,11 @@
 """Outputs that know what made them.
 
 Beside each stage output ``X`` a stamp ``X.made.json`` records the settings and the input files (by SHA-256)
-the output was made from. A stage reuses an existing output only when its stamp matches the settings and inputs
-of this run; otherwise it says what changed and makes the output again. An output without a stamp (a crash
-between writing the output and its stamp, or a run directory of an older ula) is made again too, so a
-directory never silently serves a dataset or decoder made with other settings.
+the output was made from, and the SHA-256 of ``X`` itself. A stage reuses an existing output only when its stamp
+matches the settings and inputs of this run and the output's bytes are still the ones stamped; otherwise it says
+what changed and makes the output again. An output without a stamp (a crash between writing the output and its
+stamp, or a run directory of an older ula) or with other bytes than stamped (damaged, or edited by hand) is made
+again too, so a directory never silently serves a dataset or decoder other than the one its settings made.
 
 Stamps and results also record the machine they were made on (:func:`machine`), for reading only: the same
 settings give bit-identical outputs on one machine, but float results of training differ between CPUs whose
@@ -126,21 +127,25 @@ def _record(settings: dict[str, Any], inputs: Sequence[Path]) -> dict[str, Any]:
 
 
 def stamp(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> None:
-    """Record that output ``path`` (already written) was made with ``settings`` from ``inputs``."""
-    write_json_atomic(stamp_path(path), {**_record(settings, inputs), "made_on": machine()})
+    """Record that output ``path`` (already written) was made with ``settings`` from ``inputs``, and its hash."""
+    write_json_atomic(stamp_path(path), {**_record(settings, inputs), "output": digest(path), "made_on": machine()})
 
 
 def staleness(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> list[str]:
-    """Why output ``path`` cannot be reused with ``settings`` and ``inputs``: empty when it exists and its stamp
-    matches; otherwise what differs (or that it is missing or has no stamp)."""
+    """Why output ``path`` cannot be reused with ``settings`` and ``inputs``: empty when it exists, its bytes are
+    those its stamp holds and the stamp matches; otherwise what differs (or that it is missing or has no stamp)."""
     path = Path(path)
     if not path.exists():
         return ["not made yet"]
     try:
         saved = json.loads(stamp_path(path).read_text())
-        saved_settings, saved_inputs = saved["settings"], saved["inputs"]
+        saved_settings, saved_inputs, saved_output = saved["settings"], saved["inputs"], saved.get("output")
     except (OSError, ValueError, KeyError, TypeError):
         return ["no record of the settings it was made with"]
+    if saved_output is None:
+        return ["its record (from an older ula) holds no hash of it"]
+    if saved_output != digest(path):
+        return ["its bytes are not the ones its record holds (damaged or changed since)"]
     now = _record(settings, inputs)
     reasons = changed_settings(saved_settings, now["settings"])
     if saved_inputs != now["inputs"]:

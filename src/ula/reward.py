@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 
 from ula.errors import ConfigError
-from ula.settings import NonNegativeFloat, Positive, PositiveFloat, settings
+from ula.settings import NonNegativeFloat, Positive, PositiveFloat, at_most, settings
 
 
 @settings
@@ -37,7 +37,7 @@ class RewardConfig:
     """'kth': distance to the k-th neighbour; 'mean': mean distance to the k nearest."""
     log_eps: PositiveFloat = 1e-3
     """c in log(c + d); must be > 0 so log(0) cannot happen."""
-    buffer_size: Positive = 10_000
+    buffer_size: at_most(1_000_000) = 10_000
     """Number of recent object states searched for neighbours."""
     distance_weight: NonNegativeFloat = 1.0
     """Weight of the end-effector-to-object distance term."""

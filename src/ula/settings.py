@@ -24,8 +24,18 @@ from ula.errors import ConfigError
 
 T = TypeVar("T")
 
-Positive = Annotated[int, Field(ge=1)]
-"""An integer >= 1 (a count, a size)."""
+MAX_COUNT = 10**9
+"""Bound of every count and size: beyond it a value is a typo, and would only exhaust memory or time."""
+Positive = Annotated[int, Field(ge=1, le=MAX_COUNT)]
+"""An integer in [1, :data:`MAX_COUNT`] (a count, a size)."""
+MAX_PLACEMENTS = 10_000
+"""Most evaluation placements (each one some seconds of simulation per start and goal)."""
+
+
+def at_most(high: int) -> Any:
+    """A count in [1, ``high``], for counts whose cost grows with them (placements, pairs, buffer rows)."""
+    return Annotated[int, Field(ge=1, le=high)]
+
 NonNegative = Annotated[int, Field(ge=0)]
 """An integer >= 0 (a seed, a step)."""
 PositiveFloat = Annotated[float, Field(gt=0)]

@@ -65,12 +65,20 @@ class StateLayout:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> StateLayout:
-        return cls(
-            names=tuple(d["names"]),
-            object_slice=tuple(d["object_slice"]),
-            entropy_slice=tuple(d["entropy_slice"]),
-            error_slice=tuple(d["error_slice"]),
-        )
+        """The layout of :meth:`to_dict`'s dict; raises ``ValueError`` for one of the wrong shape or types (a file's
+        damaged or foreign record)."""
+        if not isinstance(d, dict) or not isinstance(d.get("names"), list) or not all(
+                isinstance(n, str) for n in d["names"]):
+            raise ValueError(f"a state layout has a list of names, got {d!r:.80}")
+        n = len(d["names"])
+        slices = {}
+        for key in ("object_slice", "entropy_slice", "error_slice"):
+            value = d.get(key)
+            if not (isinstance(value, list) and len(value) == 2 and all(type(i) is int for i in value)
+                    and 0 <= value[0] <= value[1] <= n):
+                raise ValueError(f"state layout's {key} must be [start, stop] within its {n} names, got {value!r:.80}")
+            slices[key] = (value[0], value[1])
+        return cls(names=tuple(d["names"]), **slices)
 
 
 class PandaTaskEnv(gym.Env):
@@ -103,6 +111,9 @@ class PandaTaskEnv(gym.Env):
     loose_bodies: tuple[str, ...] = ()
     """Bodies that can leave the table (a free ball, cup, box): :meth:`off_table` counts those that did."""
 
+    number_options: ClassVar[tuple[str, ...]] = ()
+    """The task's reset options that take a number (e.g. Opening's ``opening``, m), besides ``gripper_open``:
+    what ``ula teleop --reset KEY=VALUE`` accepts (:meth:`reset_number_keys`)."""
     episode_attrs: ClassVar[tuple[str, ...]] = ()
     """A subclass's attributes that change during an episode (subtasks done, a latch): plain data that
     :meth:`episode_state` holds beside the physics."""
@@ -196,6 +207,10 @@ class PandaTaskEnv(gym.Env):
     def start_options(self) -> list[dict[str, Any]]:
         """Reset options of the initial object states used for evaluation."""
         return [dict(s) for s in self.task.starts]
+
+    def reset_number_keys(self) -> set[str]:
+        """The reset options that take a number: ``gripper_open`` and :attr:`number_options`."""
+        return {"gripper_open", *self.number_options}
 
     def coverage_edges(self) -> np.ndarray:
         """Histogram bins of the first error entry (dataset coverage)."""

@@ -88,6 +88,7 @@ class HouseholdEnv(PandaTaskEnv):
     loose_bodies = FREE_BODIES
     task = TASKS["household"]
     placement_range = PLACEMENT_RANGE
+    number_options = ("cup_held", "after_ab")
     episode_attrs = ("_starts", "_done", "_last_open")
 
     def __init__(self, gripper: str = "open", **kwargs: Any) -> None:

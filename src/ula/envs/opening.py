@@ -34,6 +34,7 @@ class OpeningEnv(PandaTaskEnv):
     error_names = ("opening",)
     contact_sites = ("handle",)
     task = TASKS["opening"]
+    number_options = ("opening",)
     placement_range = PLACEMENT_RANGE
     placement_body = "cabinet"
 

@@ -34,6 +34,7 @@ class PushingEnv(PandaTaskEnv):
     contact_sites = ("ball",)
     loose_bodies = ("ball",)
     task = TASKS["pushing"]
+    number_options = ("ball_x", "ball_y")
     placement_range = PLACEMENT_RANGE
 
     def __init__(self, **kwargs: Any) -> None:

@@ -193,6 +193,10 @@ class SceneEnv(PandaTaskEnv):
         arm = set(robot.JOINT_NAMES) | {"finger_joint1", "finger_joint2"}
         self._option_keys = _option_keys(m, arm)
 
+    def reset_number_keys(self) -> set[str]:
+        """Every object joint's option (a hinge or slide joint's name, ``<free joint>.x / .y / .yaw``)."""
+        return super().reset_number_keys() | self._option_keys
+
     def reset_objects(self, rng: np.random.Generator, options: dict[str, Any]) -> None:
         s = self.spec_data
         draw = bool(s.initial) and rng.uniform() < s.initial_prob

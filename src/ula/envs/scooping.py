@@ -36,6 +36,7 @@ class ScoopingEnv(PandaTaskEnv):
     error_names = ("lid_angle",)
     contact_sites = ("lid_edge",)
     task = TASKS["scooping"]
+    number_options = ("lid_angle",)
     placement_range = PLACEMENT_RANGE
     placement_body = "box"
 

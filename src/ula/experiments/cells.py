@@ -106,6 +106,9 @@ class ReproduceConfig:
     """Family-wise error rate of the claims (Holm-Bonferroni)."""
 
     def __post_init__(self) -> None:
+        if not self.envs or not self.methods:
+            raise ConfigError(f"the reproduction needs at least one environment and one method, got envs "
+                              f"{list(self.envs)} and methods {list(self.methods)}")
         for env in self.envs:
             if env not in ENVIRONMENTS:
                 raise ConfigError(f"unknown environment '{env}'; use some of {', '.join(ENVIRONMENTS)}")

@@ -15,6 +15,10 @@ from typing import Any
 
 from ula.arguments import finite_float, int_in, seed
 
+MAX_RATE_HZ = 100.0
+"""Highest decision rate: a decision decodes, guards and logs a command, and the simulator steps in between; far
+faster, the loop only spins late."""
+
 
 def add_parsers(sub: Any) -> None:
     """Add the ``teleop`` subcommand to the ``ula`` parser's subparsers."""
@@ -36,7 +40,8 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--robot-host", default=None,
                    help="address of the arm's FCI interface (default: ula.teleop.franka.FrankaConfig.host)")
     p.add_argument("--port", type=int_in(0, 65535), default=0, help="web view port (0: first free from 8080)")
-    p.add_argument("--rate", type=finite_float(0.0, above=True), default=10.0, help="decision rate, Hz")
+    p.add_argument("--rate", type=finite_float(0.0, MAX_RATE_HZ, above=True), default=10.0,
+                   help=f"decision rate, Hz (at most {MAX_RATE_HZ:g})")
     p.add_argument("--duration", type=finite_float(0.0, above=True), default=None, help="end after this many seconds")
     p.add_argument("--deadband", type=finite_float(0.0, 1.0, below=True), default=0.1, help="stick deadband (radius, 0..1)")
     p.add_argument("--scale", type=finite_float(0.0, above=True), default=1.0, help="stick gain")
@@ -69,6 +74,17 @@ def dispatch(args: argparse.Namespace) -> int:
             sep = ""
         if not sep or not key or not math.isfinite(options.get(key, 0.0)):
             raise ConfigError(f"--reset takes KEY=NUMBER, a finite number (e.g. opening=0.12), got '{item}'")
+    if args.mode == "end-effector" and args.decoder:
+        raise ConfigError("--decoder is for latent mode; end-effector mode (--mode end-effector) uses none")
+    if options:
+        from ula import envs
+
+        env = envs.make(args.env)
+        known = env.unwrapped.reset_number_keys()
+        env.close()
+        if set(options) - known:
+            raise ConfigError(f"--reset {', '.join(sorted(set(options) - known))}: not a reset option of "
+                              f"{args.env}; its options: {', '.join(sorted(known))}")
     loop = TeleopConfig(control_hz=args.rate, inner_hz=max(50.0, args.rate), duration_s=args.duration,
                         safety=SafetyConfig(max_joint_speed=args.max_joint_speed))
     franka = FrankaConfig(host=args.robot_host) if args.robot_host else FrankaConfig()

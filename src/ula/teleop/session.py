@@ -186,7 +186,8 @@ def teleop(config: SessionConfig, announce: Callable[[str], None] = print, *, de
     env_id = envs.env_id(config.env)
     if config.mode == "latent" and not config.decoders:  # resolved once: the mapping and the log use the same
         config = replace(config, decoders=config.decoder_files(env_id))
-        announce(f"teleop: decoder {config.decoders[0]} (ships with ula: `default` preset, seed 0)")
+        announce(f"teleop: decoder {config.decoders[0]} (ships with ula: "
+                 f"{load_decoder(config.decoders[0], env_id).origin()})")
     env = envs.make(env_id, control_hz=config.loop.control_hz,
                     max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
     backend = make_backend(config, env)
