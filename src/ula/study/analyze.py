@@ -24,6 +24,7 @@ ordinal). The combined score is the mean of the scales, as the paper grouped the
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -34,7 +35,7 @@ import numpy as np
 
 from ula.errors import ArtifactError, ConfigError, MissingExtraError
 from ula.study.design import CONDITIONS, LIKERT_POINTS
-from ula.teleop.metrics import session_metrics
+from ula.teleop.metrics import require_a_session, session_metrics
 from ula.teleop.session_log import read_log
 
 MEASURES = {
@@ -48,12 +49,29 @@ MEASURES = {
 LIKERT_COLUMNS = ("participant", "condition", "scale", "item", "reversed", "response")
 
 
-def _pingouin() -> Any:
+STUDY_EXTRA = ("pingouin", "pandas")
+"""The modules of the optional extra ``study`` the analysis imports (pingouin brings pandas)."""
+
+
+def require_study_extra() -> None:
+    """Refuse, before any work, a command whose analysis would fail at its end for want of the ``study`` extra
+    (``ula study run`` would run every trial first)."""
+    for module in STUDY_EXTRA:
+        _require(module)
+
+
+def _require(module: str) -> Any:
+    import importlib
+
     try:
-        import pingouin
+        return importlib.import_module(module)
     except ImportError as exc:
-        raise MissingExtraError('the study analysis needs pingouin: pip install -e ".[study]"') from exc
-    return pingouin
+        raise MissingExtraError(f'the study analysis needs the optional extra: pip install -e ".[study]" ({module} '
+                                "is not installed)") from exc
+
+
+def _pingouin() -> Any:
+    return _require("pingouin")
 
 
 @dataclass(frozen=True)
@@ -142,6 +160,8 @@ class StudyAnalysis:
 def study_logs(folder: Path) -> list[Path]:
     """Every session log (``*.jsonl``) under ``folder``, sorted."""
     folder = Path(folder)
+    if folder.is_file():
+        raise ArtifactError(f"study folder {folder} is a file; name the folder that holds the study's logs")
     if not folder.is_dir():
         raise ArtifactError(f"study folder {folder} does not exist")
     return sorted(folder.rglob("*.jsonl"))
@@ -166,6 +186,7 @@ def trial_results(paths: Sequence[Path]) -> list[TrialResult]:
         if key in seen:
             raise ArtifactError(f"{path} and {seen[key]} are both trial {trial} of {pid} under {condition}")
         seen[key] = str(path)
+        require_a_session(path, steps, end)
         m = session_metrics(header, steps, str(path))
         completed = end is not None and end.get("reason") == "completed"
         info = (steps[-1].get("info") or {}) if steps else {}
@@ -216,34 +237,85 @@ def _compare(measure: str, units: str, values: dict[str, dict[str, float]], wilc
     return Comparison(measure, units, len(a), means, sds, medians, f, df, p, ng2, wp)
 
 
+REVERSED = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+"""What the ``reversed`` column may hold (any case): ``ula study session`` writes 1 and 0."""
+
+
 def read_likert(path: Path) -> list[dict[str, Any]]:
-    """The questionnaire's answers from a CSV (:data:`LIKERT_COLUMNS`), reverse-scored items recoded."""
+    """The questionnaire's answers from a CSV (:data:`LIKERT_COLUMNS`), reverse-scored items recoded.
+
+    Every row is checked, and a bad one is refused with its line: a short or long row (fields would shift), an
+    empty participant, condition, scale or item, a response that is not a whole number 1..7, a ``reversed`` not in
+    :data:`REVERSED`, an unknown condition, a second answer to the same item. A UTF-8 byte-order mark (spreadsheet
+    programs write one) is skipped.
+
+    Raises:
+        ArtifactError: the file does not exist or is not UTF-8 text.
+        ConfigError: a column is missing, or a row is bad (see above).
+    """
     path = Path(path)
     if not path.exists():
         raise ArtifactError(f"questionnaire file {path} does not exist")
-    with path.open(encoding="utf-8", newline="") as f:
-        reader = csv.DictReader(f)
-        missing = [c for c in LIKERT_COLUMNS if c not in (reader.fieldnames or [])]
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise ArtifactError(f"{path}:{line}: not UTF-8 text ({exc.reason}); save the questionnaire as UTF-8 "
+                            "CSV") from None
+    reader = csv.DictReader(io.StringIO(text, newline=""), strict=True)  # a stray quote is an error
+    try:
+        fields = reader.fieldnames or []
+        if not fields:
+            raise ConfigError(f"{path} is empty; the questionnaire CSV needs a header {','.join(LIKERT_COLUMNS)} "
+                              "and a row per answer")
+        missing = [c for c in LIKERT_COLUMNS if c not in fields]
         if missing:
             raise ConfigError(f"{path}: missing column(s) {', '.join(missing)}; the questionnaire CSV needs "
                               f"{','.join(LIKERT_COLUMNS)}")
-        rows = []
-        for n, rec in enumerate(reader, 2):
-            try:
-                response, reversed_ = int(rec["response"]), rec["reversed"].strip().lower() in ("1", "true", "yes")
-            except ValueError as exc:
-                raise ConfigError(f"{path}:{n}: response must be a whole number 1..{LIKERT_POINTS}") from exc
-            if not 1 <= response <= LIKERT_POINTS:
-                raise ConfigError(f"{path}:{n}: response {response} is outside 1..{LIKERT_POINTS}")
-            if rec["condition"] not in CONDITIONS:
-                raise ConfigError(f"{path}:{n}: unknown condition '{rec['condition']}'; conditions: "
-                                  f"{', '.join(CONDITIONS)}")
-            score = LIKERT_POINTS + 1 - response if reversed_ else response
-            rows.append({"participant": rec["participant"], "condition": rec["condition"], "scale": rec["scale"],
-                         "item": rec["item"], "score": float(score)})
+        rows: list[dict[str, Any]] = []
+        seen: dict[tuple[str, str, str, str], int] = {}
+        for rec in reader:
+            rows.append(_likert_row(rec, path, reader.line_num, len(fields), seen))
+    except csv.Error as exc:
+        raise ConfigError(f"{path}:{reader.line_num + 1}: not readable as CSV ({exc})") from None
     if not rows:
         raise ConfigError(f"{path} holds no answers")
     return rows
+
+
+def _likert_row(rec: dict[str | None, Any], path: Path, line: int, n_fields: int,
+                seen: dict[tuple[str, str, str, str], int]) -> dict[str, Any]:
+    """One checked answer of :func:`read_likert`, the row ending on ``line`` (``seen``: the line of each answer
+    so far, updated)."""
+    where = f"{path}:{line}"
+    if None in rec or None in rec.values():  # csv.DictReader's marks of a long row, and of a short one
+        given = n_fields + len(rec.get(None) or []) - sum(v is None for v in rec.values())
+        raise ConfigError(f"{where}: {given} fields where the header has {n_fields}; each row needs "
+                          f"{','.join(LIKERT_COLUMNS)}")
+    for column in ("participant", "condition", "scale", "item"):
+        if not rec[column].strip():
+            raise ConfigError(f"{where}: the {column} is empty")
+    try:
+        response = int(rec["response"])
+    except ValueError:
+        raise ConfigError(f"{where}: response must be a whole number 1..{LIKERT_POINTS}, got "
+                          f"{rec['response']!r}") from None
+    if not 1 <= response <= LIKERT_POINTS:
+        raise ConfigError(f"{where}: response {response} is outside 1..{LIKERT_POINTS}")
+    reversed_ = REVERSED.get(rec["reversed"].strip().lower())
+    if reversed_ is None:
+        raise ConfigError(f"{where}: reversed must be 1 or 0 (true/false, yes/no), got {rec['reversed']!r}")
+    if rec["condition"] not in CONDITIONS:
+        raise ConfigError(f"{where}: unknown condition '{rec['condition']}'; conditions: {', '.join(CONDITIONS)}")
+    key = (rec["participant"], rec["condition"], rec["scale"], rec["item"])
+    if key in seen:
+        raise ConfigError(f"{where}: a second answer of {key[0]} to {key[2]} item {key[3]} under {key[1]} (the first "
+                          f"is on line {seen[key]}); keep one")
+    seen[key] = line
+    score = LIKERT_POINTS + 1 - response if reversed_ else response
+    return {"participant": rec["participant"], "condition": rec["condition"], "scale": rec["scale"],
+            "item": rec["item"], "score": float(score)}
 
 
 def _questionnaire(rows: list[dict[str, Any]]) -> tuple[list[ScaleReliability], list[Comparison]]:

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -65,7 +67,25 @@ def add_parsers(sub: Any) -> None:
 
 
 def dispatch(args: argparse.Namespace) -> int:
-    """Run ``ula study``; errors are :class:`ula.errors.UlaError` (the CLI prints them)."""
+    """Run ``ula study``; errors are :class:`ula.errors.UlaError` (the CLI prints them), and a session log's cut-off
+    last line (:class:`ula.teleop.session_log.CutLogWarning`) one ``ula: warning:`` line each."""
+    from ula.teleop.session_log import CutLogWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", CutLogWarning)
+        shown = warnings.showwarning
+
+        def show(message: Warning | str, category: type[Warning], *rest: Any, **kw: Any) -> None:
+            if issubclass(category, CutLogWarning):
+                print(f"ula: warning: {message}", file=sys.stderr)
+            else:
+                shown(message, category, *rest, **kw)
+
+        warnings.showwarning = show
+        return _dispatch(args)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     if args.study_command == "metrics":
         from ula.teleop.metrics import format_table, metrics_of_logs
 
@@ -76,6 +96,7 @@ def dispatch(args: argparse.Namespace) -> int:
         return _session(args)
     from ula.study import analyze, report
 
+    analyze.require_study_extra()  # before any trial runs or any log is read: the analysis at the end needs it
     if args.study_command == "run":
         from ula.study.design import StudyDesign
         from ula.study.simulate import SimulatedStudy, run_study
@@ -104,8 +125,6 @@ def dispatch(args: argparse.Namespace) -> int:
 
 def _session(args: argparse.Namespace) -> int:
     """``ula study session``: 0 when the participant has finished, 130 when the session stopped early."""
-    import sys
-
     from ula.study.design import StudyDesign
     from ula.study.protocol import StudySession, likert_path, run_participant
     from ula.teleop.session import SessionConfig

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ula.errors import ArtifactError
 from ula.teleop.session_log import read_log
 
 
@@ -76,12 +77,25 @@ def session_metrics(header: dict[str, Any], steps: Sequence[dict[str, Any]], pat
 
 
 def metrics_of_logs(paths: Sequence[Path]) -> list[SessionMetrics]:
-    """Metrics of each session log file."""
-    out = []
-    for p in paths:
-        header, steps, _ = read_log(Path(p))
-        out.append(session_metrics(header, steps, str(p)))
-    return out
+    """Metrics of each session log file, every file read and checked (:func:`read_log`) before any is measured.
+
+    Raises:
+        ArtifactError: a file is not a readable session log, or is one that was never a session
+            (:func:`require_a_session`).
+    """
+    logs = [(Path(p), read_log(Path(p))) for p in paths]
+    for p, (_, steps, end) in logs:
+        require_a_session(p, steps, end)
+    return [session_metrics(header, steps, str(p)) for p, (header, steps, _) in logs]
+
+
+def require_a_session(path: Path, steps: Sequence[dict[str, Any]], end: dict[str, Any] | None) -> None:
+    """Refuse a log of a header alone: its process died before the first control step, so the log measures
+    nothing (its zero times would be the best session of a study). A session that ended before its first step
+    (quit at once, or a goal reached at the start) has an end record, and is measured: it took no time."""
+    if not steps and end is None:
+        raise ArtifactError(f"session log {path} holds only a header (no control step, no end record: its process "
+                            "died before the session began); there is nothing to measure: leave it out")
 
 
 def format_table(rows: Sequence[SessionMetrics]) -> str:

@@ -16,21 +16,34 @@ Format (``format = "ula-teleop-log"``, version 1), every line one JSON object wi
 - ``end`` (last line, absent if the process died): ``reason`` ("quit", "duration", "interrupted", ...),
   ``steps``, ``t``.
 
-Read it with :func:`read_log` or any JSON-lines reader (``pandas.read_json(path, lines=True)``).
+Read it with :func:`read_log` or any JSON-lines reader (``pandas.read_json(path, lines=True)``). :func:`read_log`
+checks the fields the metrics and the study analysis use (the header's ``format_version``, ``control_hz``,
+``deadband``, ``study``; a step's ``k``, ``t``, ``stick``, ``u``, ``toggles``, ``info``; the end's ``reason``,
+``steps``, ``t``) and the order of the lines (the header first; steps numbered 0, 1, ... without a gap, with
+``stick``s of one length; at most one end, after every step, counting them). A file that breaks them is refused
+with the line it breaks at, as is any line that is not UTF-8, not JSON or not a record: a lost or altered line
+would otherwise change the measures silently. The one exception is the last line. The writer writes and flushes
+whole lines, so a process that died mid-write (the case of a log without an end) leaves at most its final line
+cut off: a last line that is not valid JSON is left out with a :class:`CutLogWarning` (``ula study`` prints it
+as one ``ula: warning:`` line and goes on).
 """
 
 from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+import pydantic
+from pydantic import BaseModel, ConfigDict, Field
 
 import ula
 from ula.errors import ArtifactError
+from ula.settings import message
 
 FORMAT = "ula-teleop-log"
 FORMAT_VERSION = 1
@@ -103,41 +116,154 @@ def session_path(log_dir: Path, env_name: str, mapping: str) -> Path:
     return path
 
 
+class CutLogWarning(UserWarning):
+    """A session log's last line is cut off (its process died mid-write) and was left out."""
+
+
+_RECORD = ConfigDict(extra="allow", strict=True, allow_inf_nan=False)
+"""Records are JSON as the writer makes it: no strings for numbers, no NaN (the writer writes null), and fields
+other than those checked are kept as they are."""
+
+
+class _Header(BaseModel):
+    model_config = _RECORD
+    format_version: int
+    mapping: str = ""
+    control_hz: Annotated[float, Field(gt=0)] = 10.0
+    deadband: Annotated[float, Field(ge=0, lt=1)] = 0.1
+    study: dict[str, Any] | None = None
+
+
+class _Info(BaseModel):
+    model_config = _RECORD
+    off_table: Annotated[int, Field(ge=0)] | None = None
+    subtasks: dict[str, bool] | None = None
+
+
+class _Step(BaseModel):
+    model_config = _RECORD
+    k: Annotated[int, Field(ge=0)] | None = None
+    t: float
+    stick: Annotated[list[float | None], Field(min_length=1)]
+    u: list[float | None]
+    toggles: list[str] = []
+    info: _Info | None = None
+
+
+class _End(BaseModel):
+    model_config = _RECORD
+    reason: str
+    steps: Annotated[int, Field(ge=0)]
+    t: float
+
+
+_MODELS: dict[str, type[BaseModel]] = {"header": _Header, "step": _Step, "end": _End}
+
+
 def read_log(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any] | None]:
-    """Read a session log.
+    """Read and check a session log (see the module docstring for what is checked, and the cut last line).
 
     Returns:
         The header, the step records in order, and the end record (None if the session did not end cleanly).
+
+    Raises:
+        ArtifactError: the file is missing, empty, not a session log, of a newer format, or damaged (the message
+            names the line).
     """
     path = Path(path)
     if not path.exists():
         raise ArtifactError(f"session log {path} does not exist")
+    if path.is_dir():
+        raise ArtifactError(f"session log {path} is a folder, not a file")
     header: dict[str, Any] | None = None
     steps: list[dict[str, Any]] = []
-    end = None
-    for i, rec in enumerate(_records(path)):
-        kind = rec.get("type")
-        if i == 0:
-            if kind != "header" or rec.get("format") != FORMAT:
+    end, end_line = None, 0
+    for n, rec in _records(path):
+        where = f"session log {path}:{n}"
+        kind = rec.get("type") if isinstance(rec, dict) else None
+        if header is None:
+            if kind != "header":
                 raise ArtifactError(f"{path} is not a ula teleop session log (first line is no header)")
+            if rec.get("format") != FORMAT:
+                raise ArtifactError(f"{path} is not a ula teleop session log (its header's format is "
+                                    f"{rec.get('format')!r}, not {FORMAT!r})")
+            version = rec.get("format_version")
+            if isinstance(version, int) and not isinstance(version, bool) and not 1 <= version <= FORMAT_VERSION:
+                raise ArtifactError(f"session log {path} has format version {version}; this ula reads "
+                                    f"1..{FORMAT_VERSION}")
+            _check(rec, "header", where)
             header = rec
-        elif kind == "step":
+            continue
+        if not isinstance(rec, dict):
+            raise ArtifactError(f"{where}: a line must be a JSON object (a record), got {_short(rec)}")
+        if kind not in _MODELS:
+            raise ArtifactError(f"{where}: unknown record type {_short(kind)}; a session log holds "
+                                f"{', '.join(_MODELS)} records")
+        if kind == "header":
+            raise ArtifactError(f"{where}: a second header (two logs joined into one file?)")
+        if end is not None:
+            raise ArtifactError(f"{where}: a {kind} record after the end record (line {end_line})")
+        _check(rec, kind, where)
+        if kind == "step":
+            if rec.get("k") is not None and rec["k"] != len(steps):
+                raise ArtifactError(f"{where}: step k = {rec['k']} where step {len(steps)} comes next (lines lost "
+                                    "or reordered)")
+            if steps and len(rec["stick"]) != len(steps[0]["stick"]):
+                raise ArtifactError(f"{where}: step.stick has {len(rec['stick'])} values, the steps before it "
+                                    f"{len(steps[0]['stick'])}")
             steps.append(rec)
-        elif kind == "end":
-            end = rec
+        else:
+            if rec["steps"] != len(steps):
+                raise ArtifactError(f"{where}: the end record counts {rec['steps']} steps, the log holds "
+                                    f"{len(steps)} (lines lost?)")
+            end, end_line = rec, n
     if header is None:
         raise ArtifactError(f"{path} is empty")
     return header, steps, end
 
 
-def _records(path: Path) -> Iterator[dict[str, Any]]:
-    with path.open(encoding="utf-8") as f:
-        for n, line in enumerate(f, 1):
-            if not line.strip():
+def _check(rec: dict[str, Any], kind: str, where: str) -> None:
+    """Validate one record's fields (:data:`_MODELS`); an error names the line and each wrong field."""
+    model = _MODELS[kind]
+    try:
+        model.model_validate(rec)
+    except pydantic.ValidationError as exc:
+        raise ArtifactError(f"{where}: {message(exc, kind, model)}") from None
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _records(path: Path) -> Iterator[tuple[int, Any]]:
+    """The parsed lines of ``path`` with their line numbers (blank lines skipped). A line that is not valid JSON
+    is an error unless it is the last: then it is taken as cut off by a crash, left out with a warning."""
+    cut: tuple[int, str] | None = None
+    first = True
+    with path.open("rb") as f:
+        for n, raw in enumerate(f, 1):
+            if not raw.strip():
                 continue
+            if cut is not None:
+                raise ArtifactError(f"session log {path}:{cut[0]} is damaged ({cut[1]}) and more lines follow it; "
+                                    "restore the file from a copy, or leave the session out")
             try:
-                yield json.loads(line)
-            except json.JSONDecodeError as exc:
-                if n == 1:
-                    raise ArtifactError(f"{path} is not a ula teleop session log") from exc
-                return  # a truncated last line (the process died mid-write): keep what came before
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:  # the writer writes ASCII: bytes like these are damage, not a cut
+                if first:
+                    raise ArtifactError(f"{path} is not a ula teleop session log (not UTF-8 text)") from None
+                raise ArtifactError(f"session log {path}:{n} is not UTF-8 text ({exc.reason} at byte "
+                                    f"{exc.start + 1} of the line)") from None
+            try:
+                rec = json.loads(text)
+            except (ValueError, RecursionError) as exc:
+                if first:
+                    raise ArtifactError(f"{path} is not a ula teleop session log (first line is not JSON)") from None
+                cut = (n, f"not valid JSON: {getattr(exc, 'msg', exc)}")
+                continue
+            first = False
+            yield n, rec
+    if cut is not None:
+        warnings.warn(f"session log {path}:{cut[0]} is cut off (the session's process died while writing it); "
+                      "read without that line", CutLogWarning, stacklevel=3)
