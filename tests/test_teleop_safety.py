@@ -20,7 +20,7 @@ from ula.teleop.devices import InputSample, StickConfig, apply_stick
 from ula.teleop.ee_control import EEConfig, EndEffectorMapping, stick_to_twist
 from ula.teleop.metrics import format_table, metrics_of_logs, session_metrics
 from ula.teleop.safety import SafetyConfig, SafetyLayer, Watchdog
-from ula.teleop.session_log import SessionLog, read_log
+from ula.teleop.session_log import CutLogWarning, SessionLog, read_log
 
 DT = 0.02
 
@@ -288,7 +288,8 @@ def test_log_round_trip_and_metrics_by_hand(tmp_path):
     assert "mean" not in format_table(metrics_of_logs([path]))
     with path.open("a") as f:
         f.write('{"type": "step", "k": 6, "t"')  # a truncated last line keeps the rest readable
-    assert len(read_log(path)[1]) == 6
+    with pytest.warns(CutLogWarning, match=":9 is cut off"):
+        assert len(read_log(path)[1]) == 6
 
 
 def test_read_log_rejects_other_files(tmp_path):

@@ -146,3 +146,21 @@ def test_the_quick_preset_says_it_is_a_smoke_test(quick_run):
 def test_a_results_json_of_the_default_preset_carries_no_smoke_test_note():
     committed = Path(__file__).resolve().parents[1] / "docs" / "results" / "default" / "opening_s0" / "results.json"
     assert "note" not in json.loads(committed.read_text())
+
+
+@pytest.mark.parametrize("env_name", ["opening", "pushing"])
+def test_reset_brings_back_the_initial_state(env_name):
+    """The R key (and the pad's reset button) returns to the state the session started in, placement included."""
+    from ula import envs
+    from ula.teleop.backend import SimBackend
+
+    backend = SimBackend(envs.make(env_name).unwrapped, seed=4)
+    start = backend.state().obs
+    for _ in range(30):
+        backend.send(np.full(7, 0.5))
+        backend.advance(0.1)
+    assert not np.array_equal(backend.state().obs, start)
+    backend.reset()
+    np.testing.assert_array_equal(backend.state().obs, start)
+    backend.reset()
+    np.testing.assert_array_equal(backend.state().obs, start)

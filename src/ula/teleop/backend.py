@@ -89,7 +89,8 @@ class SimBackend(RobotBackend):
     Args:
         env: the task environment (unwrapped ``PandaTaskEnv``); the backend steps its model and data directly.
         reset_options: options of ``env.reset`` used at start and on every reset (e.g. ``{"opening": 0.12}``).
-        seed: seed of the first reset (later resets continue the env's random stream).
+        seed: seed of every reset: a reset (the R key, the pad's reset button) brings back the episode's initial
+            state, placement included, as it was at the start (None: a new random one each time).
     """
 
     def __init__(self, env: PandaTaskEnv, reset_options: dict[str, Any] | None = None, seed: int | None = 0) -> None:
@@ -133,7 +134,6 @@ class SimBackend(RobotBackend):
 
     def reset(self) -> None:
         self.env.reset(seed=self._seed, options=self.reset_options or None)
-        self._seed = None
 
     def close(self) -> None:
         self.stop()
