@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ula.arguments import count, finite_float, int_in, seed, writable_dir
+from ula.files import run_lock
 
 
 def add_parsers(sub: Any) -> None:
@@ -107,7 +108,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         if args.candidates is not None:
             study = replace(study, human=replace(study.human, max_candidates=args.candidates))
         out = writable_dir(args.out)
-        trials = analyze.trial_results(run_study(study, out))
+        with run_lock(out):
+            trials = analyze.trial_results(run_study(study, out))
         result = analyze.analyze(trials)
         path = report.write_report(result, out / "analysis", title=f"Simulated user study: {study.env}")
     else:
@@ -134,7 +136,8 @@ def _session(args: argparse.Namespace) -> int:
                                              placement_seed=args.seed),
                           session=SessionConfig(device=args.device, viewer=args.viewer, port=args.port, log_dir=None))
     out = writable_dir(args.out)
-    outcome = run_participant(config, out)
+    with run_lock(out):
+        outcome = run_participant(config, out)
     if not outcome.finished:
         print(f"study: {outcome.participant} stopped at {outcome.stopped}; run the same command again to go on "
               "there", file=sys.stderr)
