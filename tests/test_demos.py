@@ -150,6 +150,32 @@ def test_seed_dataset_fills_replay_and_reward_buffers(tmp_path):
         Pretrainer(other, tmp_path / "other").seed_replay(model, path)
 
 
+@pytest.mark.parametrize("n_envs", [3, 8])
+def test_seed_dataset_fills_every_column_of_a_vectorised_replay_buffer(tmp_path, n_envs):
+    """With n envs the buffer has n columns, each a stream of its own: every demonstration transition is stored (the
+    last column made up with fewer than n of the first again), each column holds one contiguous run of them, and
+    every run and every demonstration ends as a time limit, so no n-step return crosses into another."""
+    path = demo("reaching", "teleop", 200).save(tmp_path / "teleop.h5")
+    sac = SACConfig(hidden=(16, 16), batch_size=16, learning_starts=10, n_steps=3)
+    config = PretrainConfig(env="reaching", total_steps=2 * n_envs, checkpoint_every=8 * n_envs, n_envs=n_envs,
+                            progress=False, sac=sac, seed_dataset=str(path))
+    run = Pretrainer(config, tmp_path / "pretrain")
+    model = run._new_model()
+    assert run.seed_replay(model, path) == 200 and run.reward_fn.count == 200
+    buf, dataset = model.replay_buffer, Dataset.load(path)
+    rows = -(-200 // n_envs)
+    assert buf.pos == rows
+    stored = buf.observations[:rows].transpose(1, 0, 2).reshape(-1, dataset.observations.shape[1])
+    index = np.arange(rows * n_envs) % 200
+    np.testing.assert_array_equal(stored, dataset.observations[index])  # column j: the j-th run, in order
+    ends = buf.timeouts[:rows].T.reshape(-1).astype(bool)
+    demo_ends = np.append(dataset.episode[1:] != dataset.episode[:-1], True)
+    assert np.all(ends[demo_ends[index]])  # every demonstration's end
+    assert np.all(ends.reshape(n_envs, rows)[:, -1])  # every run's end
+    assert np.array_equal(buf.dones[:rows], buf.timeouts[:rows])
+    assert Pretrainer(config, tmp_path / "run").run().exists()
+
+
 def test_cli_demos_writes_dataset_and_prints_coverage(tmp_path, capsys):
     assert main(["demos", "reaching", "--kind", "kinesthetic", "--pairs", "80", "--sigma", "0.01",
                  "--out", str(tmp_path)]) == 0

@@ -353,8 +353,7 @@ def test_the_method_beats_its_random_ablation_on_a_small_budget(tmp_path):
 
 
 @pytest.mark.parametrize("kwargs", [{"total_steps": 0}, {"total_steps": -5}, {"checkpoint_every": 0},
-                                    {"n_envs": 0}, {"n_envs": 3, "checkpoint_every": 100},
-                                    {"n_envs": 2, "seed_dataset": "demos.h5"}])
+                                    {"n_envs": 0}, {"n_envs": 3, "checkpoint_every": 100}])
 def test_pretrain_config_validation(kwargs):
     with pytest.raises(ConfigError):
         PretrainConfig(**kwargs)

@@ -311,6 +311,34 @@ def test_full_preset_is_ula_runs_default_with_per_seed_placements():
     assert runs[0].eval.placement_seed + n_eps < runs[1].eval.placement_seed
 
 
+@pytest.mark.parametrize("name", sorted(cells.PRESETS))
+def test_every_method_starts_under_every_preset(tmp_path, name):
+    """Every method's pre-training (Ours, and Ours + Teleop with its seeded replay buffer) and every method's decoder
+    training start as the preset's cells would run them, for a few steps each: a config the preset cannot run (as
+    Ours + Teleop's seeded buffer with ``full``'s 8 envs once was) fails here, not hours into a grid."""
+    from ula import demos, envs, pipeline
+    from ula.pretrain import Pretrainer
+
+    config = cells.preset(name)
+    for env in config.envs:
+        demo_file = cells.output(cells.Task("demos", env, cells.SEED_DEMOS, 0), tmp_path)
+        demo_file.parent.mkdir(parents=True, exist_ok=True)
+        demos.collect_demos(env, "teleop", 120, seed=0).save(demo_file)
+        for method in [m for m in config.methods if env in cells.METHODS[m].envs]:
+            m = cells.METHODS[method]
+            if m.source == "policy":
+                run = cells.pretrain_config(cells.Task("pretrain", env, method, 0), config, tmp_path)
+                steps = 2 * run.pretrain.n_envs
+                short = dataclasses.replace(run.pretrain, total_steps=steps, checkpoint_every=steps,
+                                            sac=dataclasses.replace(run.pretrain.sac, learning_starts=run.pretrain.n_envs))
+                assert Pretrainer(short, tmp_path / name / env / method).run().exists(), (name, env, method)
+                assert (run.pretrain.seed_dataset is not None) == (method == "ours_teleop")
+            run = config.run_config(env, 0)
+            run = dataclasses.replace(run, latent=dataclasses.replace(run.latent, epochs=1))
+            decoder = pipeline.train_decoder(run, method, demo_file, tmp_path / name / env / f"{method}.pt")
+            latent.Decoder.load(decoder, env_id=envs.env_id(env))  # a decoder of this env
+
+
 def test_dataset_motion_counts_moving_steps_and_episode_reach(opening_env):
     from ula import data
 

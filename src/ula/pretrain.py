@@ -99,9 +99,6 @@ class PretrainConfig:
         if self.checkpoint_every % self.n_envs:
             raise ConfigError(f"pretrain.checkpoint_every ({self.checkpoint_every}) must be a multiple of "
                               f"pretrain.n_envs ({self.n_envs})")
-        if self.seed_dataset is not None and self.n_envs != 1:
-            raise ConfigError("pretrain.seed_dataset needs pretrain.n_envs = 1 (the replay buffer is filled one "
-                              f"transition at a time), got n_envs = {self.n_envs}")
 
 
 class IntrinsicRewardWrapper(gym.Wrapper):
@@ -283,7 +280,13 @@ class Pretrainer:
         Rewards come from this run's intrinsic reward over the dataset's next states in order (which also fills
         its kNN buffer); the reach term uses the dataset's ``/ee_to_object``. Actions are clipped to the action
         space and scaled as SAC stores them; each demonstration's last step is marked as a time-limit end.
-        Returns the number of transitions added.
+
+        With ``n_envs`` > 1 the buffer has one column per env, each a stream of its own (n-step returns run down
+        a column). The transitions, in order, are cut into ``n_envs`` contiguous runs of equal length, one per
+        column, each run's last step also marked as a time-limit end, so that no return crosses from one run
+        into the next; the last column, where the count does not divide, is made up with the first transitions
+        again (fewer than ``n_envs`` of them stored twice). With one env this is the dataset in order. Returns
+        the number of transitions in the dataset.
         """
         import h5py
 
@@ -297,17 +300,23 @@ class Pretrainer:
             if "ee_to_object" not in f:
                 raise ArtifactError(f"seed dataset {path} has no /ee_to_object (reach term); make it with `ula demos`")
             dist = f["ee_to_object"][:]
-        space = self.env.action_space
+        n, k = len(demos), self.config.n_envs
         sl = slice(*self.layout.entropy_slice)
-        ends = np.append(demos.episode[1:] != demos.episode[:-1], True)
-        for i, end in enumerate(ends.tolist()):
-            reward, _ = self.reward_fn(demos.next_observations[i, sl], float(dist[i]))
-            action = model.policy.scale_action(np.clip(demos.actions[i], space.low, space.high))
+        rewards = np.array([self.reward_fn(demos.next_observations[i, sl], float(dist[i]))[0] for i in range(n)])
+        space = self.env.action_space
+        actions = model.policy.scale_action(np.clip(demos.actions, space.low, space.high))
+        rows = -(-n // k)
+        index = (np.arange(rows * k) % n).reshape(k, rows).T  # (rows, k): column j holds run j
+        ends = np.append(demos.episode[1:] != demos.episode[:-1], True)[index]
+        ends[:-1] |= index[1:] != index[:-1] + 1  # where a column wraps to the first transitions
+        ends[-1] = True
+        for r in range(rows):
+            i = index[r]
             # A demonstration's last step ends its episode as a time limit does: the critic still bootstraps
             # from it, and an n-step return never runs on into the next demonstration.
-            model.replay_buffer.add(demos.observations[i][None], demos.next_observations[i][None], action[None],
-                                    np.array([reward]), np.array([end]), [{"TimeLimit.truncated": end}])
-        return len(demos)
+            model.replay_buffer.add(demos.observations[i], demos.next_observations[i], actions[i], rewards[i],
+                                    ends[r], [{"TimeLimit.truncated": bool(e)} for e in ends[r]])
+        return n
 
     def run(self) -> Path:
         """Train to ``total_steps`` (resuming from the latest checkpoint); returns the final policy path."""

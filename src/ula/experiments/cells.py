@@ -32,7 +32,6 @@ from ula.errors import ConfigError
 from ula.evaluate import EFFORT
 from ula.files import atomic_path, write_json_atomic
 from ula.human import HumanConfig
-from ula.pretrain import PretrainConfig
 
 ENVIRONMENTS = tuple(t.name for t in registry.TASKS.values() if t.comparison)
 """The tasks of the paper's comparison (the user study's Household is not one)."""
@@ -248,19 +247,21 @@ def execute(task: Task, config: ReproduceConfig, out: Path, human_threads: int |
         run_cell(config, out, task.env, task.name, task.seed, human_threads)
 
 
+def pretrain_config(task: Task, config: ReproduceConfig, out: Path) -> RunConfig:
+    """The run config a pre-training task runs with: the run preset's, and for Ours + Teleop SAC's replay buffer
+    seeded with the (env, seed)'s Teleop demonstrations."""
+    run = config.run_config(task.env, task.seed)
+    if task.name != "ours_teleop":
+        return run
+    demos = output(Task("demos", task.env, SEED_DEMOS, task.seed), out)
+    return dataclasses.replace(run, pretrain=dataclasses.replace(run.pretrain, seed_dataset=str(demos)))
+
+
 def _pretrain(task: Task, config: ReproduceConfig, out: Path) -> None:
     start = time.time()
-    run = config.run_config(task.env, task.seed)
-    pre = run.pretrain
-    if task.name == "ours_teleop":
-        if "seed_dataset" not in {f.name for f in dataclasses.fields(PretrainConfig)}:
-            raise ConfigError("Ours + Teleop needs PretrainConfig.seed_dataset (replay seeding), which this ula lacks")
-        demos = output(Task("demos", task.env, SEED_DEMOS, task.seed), out)
-        pre = dataclasses.replace(pre, seed_dataset=str(demos))
-    run = dataclasses.replace(run, pretrain=pre)
-    run_dir = output(task, out).parent
-    policy = pipeline.pretrain(run, run_dir)
-    write_json_atomic(output(task, out), {"policy": str(policy), "config": to_dict(pre),
+    run = pretrain_config(task, config, out)
+    policy = pipeline.pretrain(run, output(task, out).parent)
+    write_json_atomic(output(task, out), {"policy": str(policy), "config": to_dict(run.pretrain),
                                           "seconds": round(time.time() - start, 1)})
 
 
