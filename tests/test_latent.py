@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import torch
 
 from ula import envs, latent
 from ula.errors import ArtifactError, ConfigError
-from ula.latent import Decoder, LatentConfig
+from ula.latent import Decoder, LatentConfig, train
 
 
 @pytest.fixture
@@ -238,3 +239,43 @@ def test_every_task_ships_its_documented_decoder_and_it_fits_the_env(name):
         assert np.all(np.abs(a) <= env.unwrapped.qd_limit) and np.abs(a).max() > 0
     finally:
         env.close()
+
+
+def test_order_labels_point_where_the_rollout_takes_the_variable(synthetic_dataset):
+    """A pair's label is the sign and size of the task variable's change over the next steps of its own episode;
+    steps after which nothing moves get none."""
+    from ula.latent import order_labels
+
+    n = 30
+    obs = np.zeros((n, synthetic_dataset.observations.shape[1]))
+    lo = synthetic_dataset.layout.error_slice[0]
+    # episode 0 (pairs 0-14): still for 5 steps, then the variable rises by 0.01 a step; episode 1: it falls
+    var = np.r_[np.zeros(5), 0.01 * np.arange(1, 11), 0.3 - 0.02 * np.arange(15)]
+    obs[:, lo] = var
+    nxt = obs.copy()
+    nxt[:-1, lo] = var[1:]
+    nxt[14, lo], nxt[29, lo] = var[14] + 0.01, var[29] - 0.02
+    episode = np.r_[np.zeros(15, int), np.ones(15, int)]
+    data = dataclasses.replace(synthetic_dataset, observations=obs, next_observations=nxt, actions=np.zeros((n, 7)),
+                               episode=episode, off_table=None)
+    labels, moves = order_labels(data, 1, horizon=4)
+    assert not moves[0] and moves[1:].all()  # still steps that lead into the rise within 4 steps take its sign
+    assert np.all(labels[1:15, 0] > 0) and np.all(labels[15:, 0] < 0)
+    assert labels[1, 0] < labels[5, 0]  # one step of change ahead, against four
+    assert np.abs(labels).max() <= 1.0
+    obs[:15, lo] = 0.0
+    nxt[:15, lo] = 0.0  # episode 0 still throughout: no label, and episode 1 is not reached across the boundary
+    labels, moves = order_labels(data, 1, horizon=4)
+    assert not moves[:15].any() and moves[15:].all()
+
+
+def test_training_with_the_ordering_term_records_it_and_without_it_is_unchanged(synthetic_dataset):
+    cfg = LatentConfig(epochs=3, hidden=(16, 16), batch_size=64)
+    ordered, stats = train(synthetic_dataset, dataclasses.replace(cfg, order_weight=1.0, order_horizon=5),
+                           np.full(7, 1.0))
+    assert np.isfinite(stats["train_loss"]) and ordered.meta["config"]["order_weight"] == 1.0
+    plain, _ = train(synthetic_dataset, cfg, np.full(7, 1.0))
+    again, _ = train(synthetic_dataset, dataclasses.replace(cfg, order_horizon=50), np.full(7, 1.0))
+    z, s = np.array([[0.7]]), synthetic_dataset.observations[:1]
+    np.testing.assert_array_equal(plain(z, s), again(z, s))  # weight 0: the horizon changes nothing
+    assert not np.array_equal(plain(z, s), ordered(z, s))

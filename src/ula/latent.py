@@ -58,6 +58,13 @@ class LatentConfig:
     """|z| at or below this commands zero velocity: releasing the stick stops the arm."""
     seed: Seed = 0
     """Seed of initialisation and batching."""
+    order_weight: NonNegativeFloat = 0.0
+    """Weight of the ordering term (0: none): it pulls each pair's latent z toward where the pair's rollout takes
+    the task's variable next (:func:`order_labels`), so that one stick direction means "increase" and the other
+    "decrease" at every state, and a larger deflection a faster change. Reconstruction alone leaves the latent
+    axis unordered: a held input can do one thing here and the opposite there."""
+    order_horizon: Positive = 20
+    """Control steps ahead over which a pair's ordering label measures the change of the task's variable."""
 
 
 def _mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
@@ -222,6 +229,37 @@ class _DecoderNet(nn.Module):
         return self.decoder(torch.cat([z, s], dim=-1))
 
 
+def order_labels(dataset: Dataset, dims: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each pair's ordering label: where its rollout takes the task's variable next, in [-1, 1] per latent
+    dimension, and whether that variable moves there at all.
+
+    The variable is the first ``dims`` entries of the state error (the drawer's opening, the lid's angle, the ball's
+    position, the hand's place along the row of cups). A pair's change is the variable ``horizon`` steps later in
+    its own episode (its episode's last state where that comes first) minus the variable now, so that the steps
+    that bring the hand to an object get the sign of what the hand then does with it. Changes are divided by their
+    90th percentile of magnitude per dimension and clipped to [-1, 1]; a pair whose change is under 1 % of that
+    scale in every dimension gets no label (``moves`` False): its latent is left to the reconstruction.
+
+    Returns:
+        (N, dims) labels and (N,) whether each pair has one.
+    """
+    lo = dataset.layout.error_slice[0]
+    now = dataset.observations[:, lo:lo + dims]
+    after = dataset.next_observations[:, lo:lo + dims]
+    ends = np.append(dataset.episode[1:] != dataset.episode[:-1], True)
+    last = np.zeros(len(dataset), dtype=np.int64)  # index of each pair's episode's last pair
+    stop = len(dataset) - 1
+    for i in range(len(dataset) - 1, -1, -1):
+        if ends[i]:
+            stop = i
+        last[i] = stop
+    ahead = np.minimum(np.arange(len(dataset)) + horizon - 1, last)
+    change = after[ahead] - now
+    scale = np.maximum(np.percentile(np.abs(change), 90, axis=0), 1e-9)
+    moves = np.any(np.abs(change) > 0.01 * scale, axis=1)
+    return np.clip(change / scale, -1.0, 1.0), moves
+
+
 def train(dataset: Dataset, config: LatentConfig, qd_limit: np.ndarray, progress: bool = False
           ) -> tuple[Decoder, dict[str, float]]:
     """Train the autoencoder on a dataset and return the decoder and training statistics.
@@ -241,6 +279,11 @@ def train(dataset: Dataset, config: LatentConfig, qd_limit: np.ndarray, progress
     a_mean, a_std = a.mean(0), a.std(0) + 1e-3
     s_n = torch.as_tensor((s - s_mean) / s_std)
     a_n = torch.as_tensor((a - a_mean) / a_std)
+    ordered = config.order_weight > 0
+    if ordered:
+        labels, moves = order_labels(dataset, config.latent_dim, config.order_horizon)
+        y = torch.as_tensor(labels.astype(np.float32))
+        w = torch.as_tensor(moves.astype(np.float32))
     ae = Autoencoder(s.shape[1], a.shape[1], config.latent_dim, config.hidden)
     opt = torch.optim.Adam(ae.parameters(), lr=config.learning_rate)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=max(1, config.epochs // 3), gamma=0.5)
@@ -252,7 +295,10 @@ def train(dataset: Dataset, config: LatentConfig, qd_limit: np.ndarray, progress
         for i in range(0, n, config.batch_size):
             idx = perm[i : i + config.batch_size]
             s_b = s_n[idx] + config.state_noise * torch.randn(len(idx), s_n.shape[1])
-            loss = ((ae(s_b, a_n[idx]) - a_n[idx]) ** 2).sum(-1).mean()
+            z_b = ae.encode(s_b, a_n[idx])
+            loss = ((ae.decode(z_b, s_b) - a_n[idx]) ** 2).sum(-1).mean()
+            if ordered:
+                loss = loss + config.order_weight * (w[idx] * ((z_b - y[idx]) ** 2).sum(-1)).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
