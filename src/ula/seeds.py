@@ -19,6 +19,7 @@ evaluation placements          ``eval.placement_seed`` (1,000,000); ``ula reprod
 demonstrations                 ``ula reproduce``: 20 + s (:func:`reproduce_demos`); participants, scripts and
                                noise draw from it, episode i resets with 100,000 x that + i
                                (:func:`demo_episodes`: 2,000,000 and up, clear of the rest)
+held-input usability resets    :data:`USABILITY_PLACEMENTS` (1,500,000); reset i seeds its env with that + i
 =============================  ===========================================================================
 
 These are the offsets the committed results were made with; a plan spawned from ``numpy.random.SeedSequence``
@@ -32,6 +33,10 @@ EVAL_PLACEMENTS = 1_000_000
 """First evaluation placement seed; pre-training, rollouts and selection stay below it."""
 SELECT_PLACEMENTS = 900_000
 """Placement seed of decoder selection."""
+USABILITY_PLACEMENTS = 1_500_000
+"""Placement seed of the held-input usability resets (:mod:`ula.usability`): clear of pre-training, rollouts and
+selection (below 1,000,000), of the evaluation's (1,000,000, and 1,000,000 + 1,000 s in ``ula reproduce``) and of
+the demonstrations' reset seeds (2,000,000 and up)."""
 
 
 def rollout_episodes(seed: int) -> int:
