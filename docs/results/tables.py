@@ -1,4 +1,4 @@
-"""Print the README's results tables from a folder of ``ula run`` outputs named ENV_sSEED.
+"""Print the results tables of docs/results/summary.md (the README keeps the first one's means) from a folder of ``ula run`` outputs named ENV_sSEED.
 
     python docs/results/tables.py docs/results/default
 
