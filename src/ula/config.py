@@ -78,7 +78,8 @@ def _quick() -> RunConfig:
 
 
 def _reproduce() -> RunConfig:
-    """Each cell of ``ula reproduce --preset full``: the default pipeline on the budget that fits its 155 cells.
+    """Each cell of ``ula reproduce --preset budget`` (``full`` runs ``default``'s): the default pipeline on the budget
+    that fits its 155 cells.
 
     5 seeds x (6 pre-trainings + 20 demonstration sets + 31 cells) have to share under 2 h of a 2-core machine:
     16k SAC steps (snapshots every 2k, the last 5 rolled out), 100 autoencoder epochs, 2 placements per seed and

@@ -62,8 +62,8 @@ class SACConfig:
     target_entropy: float | None = None
     """Target entropy for 'auto' (None: -action_dim). Higher keeps the policy more stochastic."""
     fused_adam: bool = False
-    """Actor and critic Adam as torch's fused CPU kernel: the same update in fewer operations (~10 % more
-    SAC steps/s, ``benchmarks/bench_sac.py``), rounded differently, so a run differs from one without it."""
+    """Actor and critic Adam as torch's fused CPU kernel: the same update in fewer operations (faster:
+    ``benchmarks/bench_sac.py``), rounded differently, so a run differs from one without it."""
 
 
 @settings
@@ -89,8 +89,8 @@ class PretrainConfig:
     progress: bool = True
     """Show a progress bar with the reward terms."""
     torch_threads: Positive = 1
-    """Torch intra-op threads. Networks this small train fastest on one thread, and far slower (measured
-    ~60x on 2 busy cores) when threads contend with other processes."""
+    """Torch intra-op threads. Networks this small train fastest on one thread, and far slower when threads
+    contend with other processes (docs/results/summary.md, "Benchmarks")."""
     seed_dataset: str | None = None
     """Path of a demonstration dataset (HDF5 from ``ula demos``) whose transitions fill SAC's replay buffer
     before training ("Ours + Teleop"), scored by the intrinsic reward in order; None: no seeding."""
