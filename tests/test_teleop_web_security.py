@@ -29,7 +29,7 @@ from websockets.sync.client import connect
 from ula import envs
 from ula.cli import main
 from ula.teleop.backend import SimBackend
-from ula.teleop.devices import Action, InputSample
+from ula.teleop.devices import KEY_HELP, Action, InputSample
 from ula.teleop.ee_control import EndEffectorMapping
 from ula.teleop.loop import TeleopConfig, run_session
 from ula.teleop.web import CLOSE_TAKEN_OVER, KEYS_PATH, BrowserKeyboardDevice, PageClock, WebView
@@ -111,6 +111,7 @@ def test_without_the_token_nothing_is_served_and_no_response_allows_other_origin
         assert _get(port, target, Cookie=f"ula-token-{port}=wrong")[0] == 403
     status, headers, body = _get(port, f"/?token={view.token}")
     assert status == 200 and b"<html" in body.lower() and KEYS_PATH.encode() in body  # the page, with the keys script
+    assert KEY_HELP.encode() in body  # and the list of its keys
     cookie = headers["set-cookie"]
     assert cookie.startswith(f"ula-token-{port}={view.token};") and "HttpOnly" in cookie and "SameSite=Strict" in cookie
     for target in ("/model", "/web_client.js", "/?sid=abc"):  # the page's own requests carry the cookie

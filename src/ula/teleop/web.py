@@ -198,9 +198,11 @@ def _reading(message: str | bytes) -> tuple[float, frozenset[str], list[str]] | 
 
 
 def _page_script() -> bytes:
-    """The script added to the served page: sends the page's keys, stamped with its clock, to :data:`KEYS_PATH`."""
+    """The script added to the served page: lists the keys in a corner of the page, and sends the keys held and
+    pressed, stamped with the page's clock, to :data:`KEYS_PATH`."""
     config = json.dumps({"axes": sorted(KEY_AXES), "actions": sorted(KEY_ACTIONS), "path": KEYS_PATH,
-                         "heartbeat": HEARTBEAT_MS, "takenOver": CLOSE_TAKEN_OVER})
+                         "heartbeat": HEARTBEAT_MS, "takenOver": CLOSE_TAKEN_OVER,
+                         "help": f"keys: {KEY_HELP} (click the page first)"})
     return f"""<script>
 /* ula teleop: the keys held and pressed in this page, stamped with the page's own clock, to the teleop loop. */
 (() => {{
@@ -245,6 +247,15 @@ def _page_script() -> bytes:
   }}
   connect();
   setInterval(() => send(performance.now()), C.heartbeat);
+  const legend = () => {{
+    const box = document.createElement("div");
+    box.id = "ula-keys";
+    box.textContent = C.help;
+    box.style.cssText = "position:fixed;right:8px;top:8px;z-index:10;padding:4px 8px;pointer-events:none;" +
+      "background:rgba(0,0,0,0.6);color:#fff;font:13px monospace;border-radius:4px";
+    document.body.appendChild(box);
+  }};
+  if (document.body) legend(); else document.addEventListener("DOMContentLoaded", legend);
 }})();
 </script>
 """.encode()
