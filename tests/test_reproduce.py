@@ -1,4 +1,5 @@
-"""``ula reproduce``: claim statistics on hand-made numbers, the task cache, and quick-preset smoke runs."""
+"""``ula reproduce``: claim statistics on hand-made numbers, the task cache and its done rule, units run apart and
+collected, and quick-preset smoke runs."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import dataclasses
 import functools
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import assert_one_line_error
 
-from ula import latent
+from ula import latent, provenance
 from ula.cli import main as cli_main
 from ula.data import Dataset
 from ula.errors import ConfigError
 from ula.experiments import cells, preset, report, reproduce, stats
-from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, TaskGraph
+from ula.experiments.runner import BLOCKED, CACHED, DONE, FAILED, SKIPPED, TaskGraph
 from ula.files import write_json_atomic
 
 # ----- statistics -------------------------------------------------------------------------------------------
@@ -132,7 +135,7 @@ def _write_task(task: str, folder: Path, calls: Path) -> None:
 
 def _graph(folder: Path, calls: Path) -> TaskGraph:
     deps = {"a": [], "b": ["a"], "c": ["b"], "bad": [], "after_bad": ["bad"]}
-    return TaskGraph(tasks={k: k for k in deps}, deps=lambda t: deps[t], output=lambda t: folder / f"{t}.json",
+    return TaskGraph(tasks={k: k for k in deps}, deps=lambda t: deps[t], done=lambda t: (folder / f"{t}.json").exists(),
                      work=functools.partial(_write_task, folder=folder, calls=calls))
 
 
@@ -148,6 +151,21 @@ def test_second_run_skips_finished_tasks(tmp_path):
     assert all(second[k].status == CACHED for k in "abc")
 
 
+def test_a_task_only_done_tasks_read_is_skipped(tmp_path):
+    calls = tmp_path / "calls.txt"
+    _graph(tmp_path, calls).run(jobs=1, log=lambda _: None)
+    (tmp_path / "a.json").unlink()  # c and b are done: nothing needs a again
+    calls.unlink()
+    outcomes = _graph(tmp_path, calls).run(jobs=1, log=lambda _: None)
+    assert outcomes["a"].status == SKIPPED and outcomes["b"].status == CACHED and calls.read_text().split() == ["bad"]
+    (tmp_path / "c.json").unlink()  # c is not done, nor is b once it goes: both run again, and a before b
+    (tmp_path / "b.json").unlink()
+    calls.unlink()
+    outcomes = _graph(tmp_path, calls).run(jobs=1, log=lambda _: None)
+    assert calls.read_text().split() == ["a", "bad", "b", "c"] and outcomes["c"].status == DONE
+    assert outcomes["c"].cpu_s >= 0 and outcomes["c"].started > 0
+
+
 KILL_SCRIPT = """
 import os, signal, sys
 from pathlib import Path
@@ -161,7 +179,7 @@ def work(task):
         os.fsync = lambda fd: os.kill(os.getpid(), signal.SIGKILL)
         write_json_atomic(folder / "second.json", {"final_error": [0.1] * 5000})
 TaskGraph(tasks={"first": "first", "second": "second"}, deps=lambda t: ["first"] if t == "second" else [],
-          output=lambda t: folder / f"{t}.json", work=work).run(jobs=1)
+          done=lambda t: (folder / f"{t}.json").exists(), work=work).run(jobs=1)
 """
 
 
@@ -175,7 +193,7 @@ def test_killed_task_leaves_no_half_written_result_and_resumes(tmp_path):
     assert partial and partial[0].stat().st_size > 0  # the kill came mid-write
     calls = tmp_path / "calls.txt"
     outcome = TaskGraph(tasks={"first": "first", "second": "second"}, deps=lambda t: [],
-                        output=lambda t: tmp_path / f"{t}.json",
+                        done=lambda t: (tmp_path / f"{t}.json").exists(),
                         work=functools.partial(_write_task, folder=tmp_path, calls=calls)).run(jobs=1)
     assert outcome["first"].status == CACHED and outcome["second"].status == DONE
     assert json.loads((tmp_path / "second.json").read_text()) == {"task": "second"}
@@ -211,7 +229,8 @@ def test_ray_runs_the_graph_and_a_task_again_after_its_worker_died(tmp_path, ray
     cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray workers cannot import this test module
     calls = tmp_path / "calls.txt"
     deps = {"a": [], "b": ["a"], "c": ["b"], "bad": [], "after_bad": ["bad"]}
-    graph = TaskGraph(tasks={k: k for k in deps}, deps=lambda t: deps[t], output=lambda t: tmp_path / f"{t}.json",
+    graph = TaskGraph(tasks={k: k for k in deps}, deps=lambda t: deps[t],
+                      done=lambda t: (tmp_path / f"{t}.json").exists(),
                       work=functools.partial(_die_once, folder=tmp_path, calls=calls))
     lines: list[str] = []
     outcomes = graph.run(jobs=2, log=lines.append, executor=RayExecutor())
@@ -233,6 +252,145 @@ def test_ray_gives_the_results_of_the_local_pool(tmp_path, ray_instance):
         assert a["final_error"] == b["final_error"] and a["closest_error"] == b["closest_error"]
         assert a["train_loss"] == b["train_loss"]
     assert json.loads((tmp_path / "ray" / "run.json").read_text())["history"][-1]["ray"] == "local"
+
+
+# ----- the done rule, units run apart, collected units -------------------------------------------------------
+
+UNIT_GRID = preset("quick", envs=("reaching",), methods=("random", "teleop_0", "ours_teleop"), seeds=2)
+"""Two units of Reaching with every kind of task: a cell of rollouts, a cell of demonstrations, the demonstrations,
+and Ours + Teleop's pre-training, which reads them."""
+UNIT_FLAGS = ["reproduce", "--preset", "quick", "--envs", "reaching", "--methods", "random,teleop_0,ours_teleop",
+              "--seeds", "2", "--jobs", "1"]
+
+
+@pytest.fixture(scope="module")
+def two_units(tmp_path_factory):
+    """UNIT_GRID computed one unit per call into one folder: the folder, each call's summary and the report after
+    the first call. Tests that change the folder work on a copy."""
+    out = tmp_path_factory.mktemp("units") / "repro"
+    first = reproduce(UNIT_GRID, out, jobs=1, log=lambda _: None, units=[("reaching", 0)])
+    after_first = (out / "report.md").read_text()
+    second = reproduce(UNIT_GRID, out, jobs=1, log=lambda _: None, units=[("reaching", 1)])
+    return out, first, second, after_first
+
+
+def _copy(folder: Path, tmp_path: Path) -> Path:
+    shutil.copytree(folder, tmp_path / "repro")
+    return tmp_path / "repro"
+
+
+def _computed(summary: dict) -> list[str]:
+    return sorted(k for k, o in summary["outcomes"].items() if o.status == DONE)
+
+
+def _from_units(report_text: str) -> str:
+    """The report from its units section on: all but the lines about this directory's runs."""
+    return report_text[report_text.index("## Units"):]
+
+
+def test_units_computed_apart_into_one_folder_give_one_report(two_units):
+    out, first, second, after_first = two_units
+    assert first["done"] == second["done"] == 5 and first["failed"] == second["failed"] == 0
+    assert all(k.endswith("seed0") for k in first["outcomes"]) and all(k.endswith("seed1") for k in second["outcomes"])
+    assert "Based on 1 complete unit(s)" in after_first and "reaching/random/seed1" in after_first  # missing then
+    text = (out / "report.md").read_text()
+    assert "Based on 2 complete unit(s) (environment, seed) of the grid's 2" in text
+    assert "- reaching: 2 complete unit(s) of 2 (seeds 0, 1)" in text and "## Missing cells" not in text
+    assert "| reaching | Teleop σ=0 | 2 |" in text  # both seeds in the results table
+    for seed in (0, 1):
+        record = json.loads(cells.unit_record(out, "reaching", seed).read_text())
+        assert len(record["runs"]) == 1 and record["runs"][0]["machine"] == provenance.machine()
+        assert record["wall_s"] > 0 and record["cpu_s"] > 0 and len(record["tasks"]) == 5
+        row = next(line for line in text.splitlines() if line.startswith(f"| reaching_s{seed} | 3 / 3 |"))
+        assert record["runs"][0]["machine"]["cpu"] in row and f"| {record['cpu_s']:.1f} |" in row
+
+
+def test_a_tampered_output_is_made_again(two_units, tmp_path):
+    out = _copy(two_units[0], tmp_path)
+    cell = cells.Task("cell", "reaching", "random", 0)
+    result = cells.output(cell, out)
+    raw = bytearray(result.read_bytes())  # one digit of an error: still valid JSON, another number
+    at = next(i for i in range(raw.index(b'"final_error"'), len(raw)) if chr(raw[i]).isdigit())
+    raw[at] = ord("7") if raw[at] != ord("7") else ord("8")
+    result.write_bytes(bytes(raw))
+    demos = cells.output(cells.Task("demos", "reaching", "teleop_0", 1), out)
+    raw = bytearray(demos.read_bytes())
+    raw[len(raw) // 2] ^= 1
+    demos.write_bytes(bytes(raw))
+    lines: list[str] = []
+    summary = reproduce(UNIT_GRID, out, jobs=1, log=lines.append)
+    assert _computed(summary) == ["cell:reaching:random:seed0", "cell:reaching:teleop_0:seed1",
+                                  "demos:reaching:teleop_0:seed1"]
+    assert any(line.startswith("cell:reaching:random:seed0 is not done: its bytes") for line in lines)
+    # Ours + Teleop's pre-training read the damaged file too, but only its done cell reads the pre-training.
+    assert summary["outcomes"]["pretrain:reaching:ours_teleop:seed1"].status == SKIPPED
+    original = json.loads(cells.output(cell, two_units[0]).read_text())
+    assert json.loads(result.read_text())["final_error"] == original["final_error"]
+    assert cells.is_done(cell, UNIT_GRID, out)
+
+
+def test_an_unstamped_output_is_made_again(two_units, tmp_path):
+    out = _copy(two_units[0], tmp_path)
+    cell = cells.Task("cell", "reaching", "teleop_0", 0)
+    provenance.stamp_path(cells.output(cell, out)).unlink()  # as an older ula left it
+    assert cells.staleness(cell, UNIT_GRID, out) == ["no record of the settings it was made with"]
+    summary = reproduce(UNIT_GRID, out, jobs=1, log=lambda _: None)
+    assert _computed(summary) == [cell.key] and cells.is_done(cell, UNIT_GRID, out)
+    # Other settings: the cells and demonstrations they change are not done, the others are.
+    labels = dataclasses.replace(UNIT_GRID, demo_noise="labels")
+    assert "demos.noise: 'execution' -> 'labels'" in cells.staleness(cell, labels, out)
+    assert cells.staleness(cells.Task("demos", "reaching", "teleop_0", 0), labels, out) == [
+        "noise: 'execution' -> 'labels'"]
+    assert cells.is_done(cells.Task("cell", "reaching", "random", 0), labels, out)
+
+
+def test_collected_units_alone_give_the_same_report_without_computing(two_units, tmp_path):
+    out = two_units[0]
+    units = tmp_path / "units"
+    assert cli_main([*UNIT_FLAGS, "--out", str(out), "--collect", str(units)]) == 0
+    assert sorted(p.name for p in units.iterdir()) == ["reaching_s0", "reaching_s1"]
+    files = [p for p in units.rglob("*") if p.is_file()]
+    assert not [p for p in files if p.suffix == ".h5" or "pretrain" in p.parts]  # no dataset, snapshot, checkpoint
+    assert {"result.json", "result.json.made.json", "decoder.pt", "decoder.pt.made.json", "unit.json"} <= {
+        p.name for p in files}
+    fresh = tmp_path / "fresh"  # a fresh clone with the committed units copied in
+    for unit in units.iterdir():
+        shutil.copytree(unit, fresh, dirs_exist_ok=True)
+    summary = reproduce(UNIT_GRID, fresh, jobs=1, log=lambda _: None)
+    assert summary["done"] == summary["failed"] == 0
+    assert all(o.status == CACHED for k, o in summary["outcomes"].items() if k.startswith("cell:"))
+    original = (out / "report.md").read_text()
+    assert _from_units((fresh / "report.md").read_text()) == _from_units(original)
+    assert json.loads((fresh / "claims.json").read_text()) == json.loads((out / "claims.json").read_text())
+    merged = tmp_path / "merged"  # the same with --from
+    assert cli_main([*UNIT_FLAGS, "--out", str(merged), "--from", str(units)]) == 0
+    assert _from_units((merged / "report.md").read_text()) == _from_units(original)
+    assert json.loads((merged / "run.json").read_text())["done"] == 0
+    # A gone dataset stands in only to judge its cell: a cell made again makes its dataset again first.
+    cell = cells.Task("cell", "reaching", "random", 0)
+    provenance.stamp_path(cells.output(cell, fresh)).unlink()
+    summary = reproduce(UNIT_GRID, fresh, jobs=1, log=lambda _: None)
+    assert _computed(summary) == [cell.key] and cells.dataset_path(fresh, "reaching", "random", 0).exists()
+
+
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--unit", "reaching"], "--unit takes ENV:SEED (e.g. reaching:0), got 'reaching'"),
+    (["--unit", "reaching:2"], "unit reaching:2: the grid has seeds 0..1; raise --seeds"),
+    (["--unit", "opening:0"], "unit opening:0: 'opening' is not an environment of this grid"),
+    (["--from", "missing"], "no such folder"),
+    (["--from", "empty"], "holds no unit of this grid"),
+    (["--collect", "units"], "is not a directory; name the output directory to collect from"),
+    (["--collect", "out"], "is the output directory itself; name another folder"),
+])
+def test_unit_flags_are_refused_in_one_line(tmp_path, capsys, flags, message):
+    (tmp_path / "empty").mkdir()
+    if flags[-1] == "out":
+        (tmp_path / "out").mkdir()
+    flags = [str(tmp_path / f) if f in ("missing", "empty", "units", "out") else f for f in flags]
+    argv = [*UNIT_FLAGS, "--out", str(tmp_path / "out"), *flags]
+    code = cli_main(argv)
+    captured = capsys.readouterr()
+    assert_one_line_error(subprocess.CompletedProcess(argv, code, captured.out, captured.err), message)
 
 
 # ----- quick-preset smoke runs ------------------------------------------------------------------------------
@@ -269,8 +427,8 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys, quick_r
     history = run["history"]
     computing = history[0]["wall_s"]  # the rerun computed nothing: the grid's wall time stays the first run's
     assert f"**Wall time to compute the grid:** {computing:.1f} s" in (out / "report.md").read_text()
-    with pytest.raises(ConfigError, match="another --out"):
-        reproduce(preset("full", envs=("opening",)), out, jobs=1)
+    asked = json.loads((out / "reproduce.json").read_text())  # a record of what was asked, and where
+    assert asked["preset"] == "quick" and asked["units"] == ["opening:0"] and asked["machine"]["cores"] >= 1
 
 
 @pytest.mark.slow  # ~40 s: every method of one environment, both humans, the report

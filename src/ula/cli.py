@@ -88,6 +88,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                    help="run the tasks on Ray: a local instance, or the cluster at ADDRESS ('auto': this machine's); "
                         "needs pip install -e \".[ray]\"")
+    p.add_argument("--unit", action="append", default=None, metavar="ENV:SEED",
+                   help="compute only this (environment, seed) unit: its pre-trainings, demonstrations and cells "
+                        "(repeatable; default: every unit of the grid); the report covers the grid")
+    p.add_argument("--collect", type=Path, default=None, metavar="DIR",
+                   help="compute nothing: copy the small files of each finished unit of --out (results, decoders, "
+                        "stamps, unit.json) into DIR/ENV_sSEED/, to commit")
+    p.add_argument("--from", dest="units_from", type=Path, default=None, metavar="DIR",
+                   help="first copy the collected units in DIR (from --collect) into --out: their cells are done there")
+    p.add_argument("--report-only", action="store_true",
+                   help="compute nothing: write the report of the cells done in --out")
     p = sub.add_parser("demos", help="scripted Teleop / Kinesthetic demonstrations and their coverage")
     p.add_argument("env", help="environment name (e.g. opening)")
     p.add_argument("--kind", choices=("teleop", "kinesthetic"), required=True, help="demonstrator")
@@ -125,16 +135,27 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return study_cli.dispatch(args)
     if args.command == "reproduce":
-        from ula.experiments import preset, reproduce
+        from ula.experiments import cells, preset, reproduce
+        from ula.experiments.reproduce import collect
 
         def split(value: str | None) -> tuple[str, ...] | None:
             return None if value is None else tuple(x.strip() for x in value.split(",") if x.strip())
 
         grid = preset(args.preset, envs=split(args.envs), methods=split(args.methods), seeds=args.seeds,
                       demo_noise=args.demo_noise)
+        units = None if args.unit is None else [cells.parse_unit(u) for a in args.unit for u in split(a) or [a]]
+        cells.check_units(grid, units)
+        if args.collect is not None:
+            if not args.out.is_dir():
+                raise ConfigError(f"--out {args.out} is not a directory; name the output directory to collect from")
+            dest = writable_dir(args.collect, "--collect")  # no lock file in it: it is to be committed
+            with run_lock(args.out):
+                collected = collect(grid, args.out, dest, units)
+            return 1 if units is not None and len(collected) < len(set(units)) else 0
         out = writable_dir(args.out)
         with run_lock(out):
-            summary = reproduce(grid, out, jobs=args.jobs, ray=args.ray)
+            summary = reproduce(grid, out, jobs=args.jobs, ray=args.ray, units=units, merge_from=args.units_from,
+                                compute=not args.report_only)
         return 1 if summary["failed"] or summary["blocked"] else 0
     if args.command == "export":
         return _export(args)

@@ -1,31 +1,45 @@
-"""The grid of the paper's comparison and the work of each task in it.
+"""The grid of the paper's comparison, the work of each task in it, and when a task is done.
 
 A *cell* is (environment, method, seed) -> dataset -> decoder -> evaluation -> ``result.json``, made by the stage
 functions of :mod:`ula.pipeline` (the same as ``ula run``'s) with the cell's paths and seeds. Upstream artifacts
 that several cells share are tasks of their own, made once: pre-training per (env, seed) for Ours and, on
 Reaching, for Ours + Teleop (replay buffer seeded with the Teleop demonstrations), and each demonstration dataset.
+An (environment, seed) *unit* is every task of that env and seed; units share nothing, so they can be computed in
+different sessions or on different machines and merged by copying their files.
 
 Layout under the output directory::
 
-    reproduce.json                                   the resolved reproduction config
+    reproduce.json                                   a record of what was asked last, and on which machine
+    shared/<env>/seed<s>/unit.json                   a record of the unit: machine, wall time, CPU seconds
     shared/<env>/seed<s>/ours/pretrain/              SAC on the intrinsic reward (see ula.pretrain)
     shared/<env>/seed<s>/ours_teleop/pretrain/       the same, replay buffer seeded with Teleop demos
-    shared/<env>/seed<s>/<ours|ours_teleop>/pretrain_done.json   written when pre-training has finished
+    shared/<env>/seed<s>/<ours|ours_teleop>/pretrain_done.json   pre-training's output: its snapshots' hashes
     shared/<env>/seed<s>/demos/<method>.h5           Kinesthetic / Teleop demonstrations (ula.demos)
     cells/<env>/<method>/seed<s>/dataset.h5          the cell's dataset (policy rollouts; demos stay in shared/)
     cells/<env>/<method>/seed<s>/decoder.pt          the cell's decoder (ula.latent)
-    cells/<env>/<method>/seed<s>/result.json         per-episode final and closest errors: the cell is done
+    cells/<env>/<method>/seed<s>/result.json         per-episode final and closest errors
+
+**When a task is done** (one rule, :func:`staleness`): its output (:func:`output`) exists and carries a provenance
+stamp (``<output>.made.json``, :mod:`ula.provenance`, as ``ula run``'s stages do) that holds the output's own
+SHA-256, the settings that determine it (:func:`settings`) and the SHA-256 of every file it was made from
+(:func:`inputs`); the output's bytes, the settings and the inputs must all still match. A cell's dataset is the
+one input that may be gone (deleted to save space, or never copied: only small files are committed): then the
+hash its stamp recorded stands in for it, and the cell stays done. That trust never reaches a computation: a
+task that is not done reads only files that exist, each checked by its own stamp, and a gone dataset is made
+again before anything reads it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ula import data, latent, pipeline, seeds
+from ula import data, latent, pipeline, provenance, seeds
 from ula.config import RunConfig, load_preset, to_dict
 from ula.envs import registry
 from ula.errors import ConfigError
@@ -41,7 +55,6 @@ MAIN_ENVIRONMENTS = registry.in_comparison("main")
 KINESTHETIC_RATIO = 23.5 / 14.0
 TELEOP_RATIO = 16.3 / 14.0
 """Dataset sizes relative to Ours' (the paper: |D| = 14k Ours, 23.5k Kinesthetic, 16.3k Teleop)."""
-
 
 
 @dataclass(frozen=True)
@@ -229,7 +242,7 @@ def cell_dir(out: Path, env: str, method: str, seed: int) -> Path:
 
 
 def output(task: Task, out: Path) -> Path:
-    """The file whose existence means ``task`` is done (each is written atomically, last)."""
+    """The file a task makes last (atomically), and whose stamp says whether the task is done (:func:`staleness`)."""
     if task.kind == "pretrain":
         return seed_dir(out, task.env, task.seed) / task.name / "pretrain_done.json"
     if task.kind == "demos":
@@ -237,8 +250,195 @@ def output(task: Task, out: Path) -> Path:
     return cell_dir(out, task.env, task.name, task.seed) / "result.json"
 
 
+# ----- when a task is done -----------------------------------------------------------------------------------
+
+PRETRAIN_UNSTAMPED = ("progress", "torch_threads")
+"""Pre-training settings that do not touch what is learned (as :data:`ula.checkpoint.RESUMABLE_CHANGES` says), so
+not part of its stamp."""
+
+
+def settings(task: Task, config: ReproduceConfig, out: Path) -> dict[str, Any]:
+    """The settings that determine a task's output, as its stamp holds them.
+
+    Demonstrations: their kind, σ, where the noise enters, |D| and seed. Pre-training: its resolved
+    ``PretrainConfig`` (the seed dataset as a path inside the output directory, so a moved or merged directory
+    keeps its stamps). A cell: its method, seed, autoencoder, selection and evaluation settings (the simulated
+    human's thread count aside: it changes no result) and whatever makes its dataset: the demonstrations'
+    settings, or the rollout settings (and, for Ours and Ours + Teleop, the pre-training's). The dataset's
+    settings are in the cell's own stamp so that a cell whose dataset is gone is still judged by them.
+    """
+    if task.kind == "demos":
+        m = METHODS[task.name]
+        return {"task": "demos", "env": task.env, "kind": m.demo_kind, "sigma": m.sigma, "noise": config.demo_noise,
+                "pairs": config.n_pairs(task.name), "seed": seeds.reproduce_demos(task.seed)}
+    if task.kind == "pretrain":
+        pre = to_dict(pretrain_config(task, config, out).pretrain)
+        for key in PRETRAIN_UNSTAMPED:
+            pre.pop(key, None)
+        if pre.get("seed_dataset") is not None:
+            pre["seed_dataset"] = str(output(Task("demos", task.env, SEED_DEMOS, task.seed), Path()))
+        return {"task": "pretrain", "env": task.env, "method": task.name, "pretrain": pre}
+    run = config.run_config(task.env, task.seed)
+    evaluation = to_dict(run.eval)
+    evaluation["human"].pop("threads", None)
+    made = {"task": "cell", "env": task.env, "method": task.name, "seed": task.seed, "latent": to_dict(run.latent),
+            "select": to_dict(run.select), "eval": evaluation}
+    m = METHODS[task.name]
+    if m.source == "demos":
+        made["demos"] = settings(Task("demos", task.env, task.name, task.seed), config, out)
+    else:
+        made["rollout"] = to_dict(dataclasses.replace(run.rollout, n_pairs=config.n_pairs(task.name)))
+        if m.source == "policy":
+            made["pretrain"] = settings(Task("pretrain", task.env, task.name, task.seed), config, out)["pretrain"]
+    return made
+
+
+def inputs(task: Task, config: ReproduceConfig, out: Path) -> tuple[list[Path], list[Path]]:
+    """The files a task's output is made from, as (those that must exist, those that may be gone).
+
+    A cell's result is made from its decoder (small: always kept) and its dataset (large: may be gone, see
+    :func:`staleness`); Ours + Teleop's pre-training from the Teleop demonstrations it seeds its buffer with.
+    """
+    if task.kind == "cell":
+        return ([cell_dir(out, task.env, task.name, task.seed) / "decoder.pt"],
+                [dataset_path(out, task.env, task.name, task.seed)])
+    if task.kind == "pretrain" and task.name == "ours_teleop":
+        return [output(Task("demos", task.env, SEED_DEMOS, task.seed), out)], []
+    return [], []
+
+
+def judge(path: Path, made_with: dict[str, Any], required: Sequence[Path] = (),
+          may_be_gone: Sequence[Path] = ()) -> list[str]:
+    """Why output ``path`` is not done: :func:`ula.provenance.staleness` with inputs ``required`` and
+    ``may_be_gone``, except that an input of ``may_be_gone`` that no longer exists counts as the file whose hash
+    the stamp recorded (it is not read: the output is judged, nothing is made from the input). A missing required
+    input makes the output not done."""
+    path = Path(path)
+    if not path.exists():
+        return ["not made yet"]
+    lost = [Path(p).name for p in required if not Path(p).exists()]
+    if lost:
+        return [f"its input {', '.join(lost)} is gone"]
+    try:
+        saved = json.loads(provenance.stamp_path(path).read_text())
+    except (OSError, ValueError):
+        saved = None
+    if not (isinstance(saved, dict) and isinstance(saved.get("settings"), dict)
+            and isinstance(saved.get("inputs"), dict)):
+        return ["no record of the settings it was made with"]
+    gone = [Path(p) for p in may_be_gone if not Path(p).exists()]
+    every = [Path(p) for p in (*required, *may_be_gone)]
+    if not gone:
+        return provenance.staleness(path, made_with, every)
+    saved_inputs = saved["inputs"]
+    if saved.get("output") != provenance.digest(path):
+        return ["its bytes are not the ones its record holds (damaged or changed since)"]
+    now = {p.name: saved_inputs.get(p.name, "unrecorded") if p in gone else provenance.digest(p) for p in every}
+    reasons = provenance.changed_settings(saved["settings"], json.loads(json.dumps(made_with, default=str)))
+    changed = sorted(n for n in set(saved_inputs) | set(now) if saved_inputs.get(n) != now.get(n))
+    if changed:
+        reasons.append(f"inputs changed ({', '.join(changed)})")
+    return reasons
+
+
+def _snapshots_changed(done_file: Path) -> list[str]:
+    """Why the snapshots a finished pre-training recorded are not there as recorded (its dependents read them)."""
+    try:
+        recorded = dict(json.loads(done_file.read_text())["snapshots"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return ["its record holds no snapshot hashes"]
+    folder = done_file.parent / "pretrain" / "snapshots"
+    gone = [n for n in recorded if not (folder / n).exists()]
+    if gone or not recorded:
+        return [f"its snapshots are gone ({len(gone)} of {len(recorded)})"]
+    changed = [n for n, h in recorded.items() if provenance.digest(folder / n) != h]
+    return [f"its snapshots changed ({', '.join(changed)})"] if changed else []
+
+
+def staleness(task: Task, config: ReproduceConfig, out: Path) -> list[str]:
+    """Why ``task`` is not done (empty: done), by the one rule of the module's docstring; a pre-training is done
+    only while the snapshots its record names are there unchanged, as the cells that are not done read them."""
+    path = output(task, out)
+    reasons = judge(path, settings(task, config, out), *inputs(task, config, out))
+    if not reasons and task.kind == "pretrain":
+        reasons = _snapshots_changed(path)
+    return reasons
+
+
+def is_done(task: Task, config: ReproduceConfig, out: Path) -> bool:
+    """Whether ``task`` is done (:func:`staleness` is empty)."""
+    return not staleness(task, config, out)
+
+
+# ----- units -------------------------------------------------------------------------------------------------
+
+CELL_RECORDS = ("result.json", "decoder.pt", "selection_decoder.json")
+"""A cell's small files: what :func:`small_files` copies (with every stamp of the cell's folder)."""
+
+
+def unit_name(env: str, seed: int) -> str:
+    """Name of a unit's folder when collected (``<env>_s<seed>``)."""
+    return f"{env}_s{seed}"
+
+
+def parse_unit(text: str) -> tuple[str, int]:
+    """``"ENV:SEED"`` -> (env, seed)."""
+    env, sep, seed = text.strip().partition(":")
+    if not sep or not env or not seed.strip().isdigit():
+        raise ConfigError(f"--unit takes ENV:SEED (e.g. reaching:0), got '{text}'")
+    return env.strip(), int(seed)
+
+
+def all_units(config: ReproduceConfig) -> list[tuple[str, int]]:
+    """Every (env, seed) unit of the grid."""
+    return [(env, s) for env in config.envs for s in range(config.seeds)]
+
+
+def check_units(config: ReproduceConfig, asked: Sequence[tuple[str, int]] | None) -> list[tuple[str, int]]:
+    """The units asked for (None: every unit of the grid), each refused unless it is in the grid."""
+    if asked is None:
+        return all_units(config)
+    for env, seed in asked:
+        if env not in config.envs:
+            raise ConfigError(f"unit {env}:{seed}: '{env}' is not an environment of this grid "
+                              f"({', '.join(config.envs)}); add it with --envs")
+        if seed >= config.seeds:
+            raise ConfigError(f"unit {env}:{seed}: the grid has seeds 0..{config.seeds - 1}; raise --seeds")
+    return list(dict.fromkeys(asked))
+
+
+def unit_tasks(config: ReproduceConfig, env: str, seed: int) -> dict[str, Task]:
+    """Every task of one unit, by key (a unit's tasks depend only on each other)."""
+    return {k: t for k, t in tasks(config).items() if t.env == env and t.seed == seed}
+
+
+def unit_record(out: Path, env: str, seed: int) -> Path:
+    """Where a unit's ``unit.json`` (machine, wall time, CPU seconds) is."""
+    return seed_dir(out, env, seed) / "unit.json"
+
+
+def small_files(config: ReproduceConfig, out: Path, env: str, seed: int) -> list[Path]:
+    """The unit's small files that exist, relative to ``out``: each cell's result, decoder (and selection record)
+    and stamps, each pre-training's record and stamp, the demonstrations' stamps and ``unit.json``: what tells a
+    done cell, without its datasets, snapshots or checkpoints."""
+    out = Path(out)
+    found = [unit_record(out, env, seed)]
+    for task in unit_tasks(config, env, seed).values():
+        if task.kind == "cell":
+            folder = cell_dir(out, task.env, task.name, task.seed)
+            found += [folder / n for n in CELL_RECORDS] + sorted(folder.glob("*.made.json"))
+        else:  # a pre-training's record is small, demonstrations are not
+            found += [output(task, out)] if task.kind == "pretrain" else []
+            found.append(provenance.stamp_path(output(task, out)))
+    return [p.relative_to(out) for p in dict.fromkeys(found) if p.is_file()]
+
+
+# ----- the work of each task ---------------------------------------------------------------------------------
+
+
 def execute(task: Task, config: ReproduceConfig, out: Path, human_threads: int | None = None) -> None:
-    """Do one task (in a worker process); its output file appears only when it has finished."""
+    """Do one task (in a worker process); its output file appears only when it has finished, and its stamp right
+    after (an output without a stamp is made again)."""
     if task.kind == "pretrain":
         _pretrain(task, config, out)
     elif task.kind == "demos":
@@ -260,9 +460,13 @@ def pretrain_config(task: Task, config: ReproduceConfig, out: Path) -> RunConfig
 def _pretrain(task: Task, config: ReproduceConfig, out: Path) -> None:
     start = time.time()
     run = pretrain_config(task, config, out)
-    policy = pipeline.pretrain(run, output(task, out).parent)
-    write_json_atomic(output(task, out), {"policy": str(policy), "config": to_dict(run.pretrain),
-                                          "seconds": round(time.time() - start, 1)})
+    done = output(task, out)
+    policy = pipeline.pretrain(run, done.parent)
+    snapshots = sorted((done.parent / "pretrain" / "snapshots").glob("policy_*.pt"))
+    write_json_atomic(done, {"policy": str(Path("pretrain") / policy.name),
+                             "snapshots": {p.name: provenance.digest(p) for p in snapshots},
+                             "config": to_dict(run.pretrain), "seconds": round(time.time() - start, 1)})
+    provenance.stamp(done, settings(task, config, out), inputs(task, config, out)[0])
 
 
 def _demos(task: Task, config: ReproduceConfig, out: Path) -> None:
@@ -275,6 +479,7 @@ def _demos(task: Task, config: ReproduceConfig, out: Path) -> None:
     # The demo file may be completed in more than one write: finish it aside, then rename it into place.
     with atomic_path(output(task, out)) as part:
         dataset.save(part)
+    provenance.stamp(output(task, out), settings(task, config, out))
 
 
 def dataset_path(out: Path, env: str, method: str, seed: int) -> Path:
@@ -300,8 +505,11 @@ def cell_dataset(config: ReproduceConfig, out: Path, env: str, method: str, seed
 
 def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: int,
              human_threads: int | None = None) -> dict[str, Any]:
-    """dataset -> decoder -> simulated-human evaluation -> ``result.json`` (the stages of :mod:`ula.pipeline`);
-    returns the result."""
+    """dataset -> decoder -> simulated-human evaluation -> ``result.json`` (the stages of :mod:`ula.pipeline`),
+    stamped; returns the result. The result also records how much the dataset moves the error variables, so the
+    report's datasets table needs no dataset file."""
+    from ula.experiments.report import motion  # the report's measure (report imports this module)
+
     start = time.time()
     run = config.run_config(env, seed)
     if human_threads is not None:  # identical results with any thread count; avoids oversubscribing the cores
@@ -321,6 +529,7 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
                           **{f"mean_{k}": r[f"mean_{k}"] for k in EFFORT}, "eval_config": to_dict(ecfg)}
     primary = primary_human(run)
     res = by_human[primary]
+    moving, reach = motion(dataset)
     result = {
         "env": env,
         "method": method,
@@ -330,6 +539,7 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
         "unit": registry.TASKS[env].unit,
         "n_pairs": len(dataset),
         "dataset_source": dataset.source,
+        "dataset_motion": {"moving": moving, "reach": reach},
         "train_loss": latent.Decoder.load(decoder_path).meta.get("train_loss"),
         "metric": "final_error: |goal - final state|; closest_error: |goal - closest state| (paper's metric)",
         "final_error": res["final_error"],
@@ -342,5 +552,8 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
         "seconds": {"dataset": round(t_data - start, 1), "train": round(t_train - t_data, 1),
                     "eval": round(time.time() - t_train, 1), "total": round(time.time() - start, 1)},
     }
-    write_json_atomic(output(Task("cell", env, method, seed), out), result)
+    task = Task("cell", env, method, seed)
+    write_json_atomic(output(task, out), result)
+    provenance.stamp(output(task, out), settings(task, config, out), [p for group in inputs(task, config, out)
+                                                                       for p in group])
     return result

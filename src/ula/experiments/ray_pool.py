@@ -1,8 +1,9 @@
 """Tasks of the reproduction as Ray tasks, on a local Ray instance or on a cluster (the optional extra ``.[ray]``).
 
 :class:`RayExecutor` is a :class:`concurrent.futures.Executor`, so :class:`ula.experiments.runner.TaskGraph` runs
-the same graph on it as on its process pool, with the same on-disk caching: a task is done when its output file
-exists, every output is written atomically, and the driver decides what to run from the files. On a cluster the
+the same graph on it as on its process pool, with the same on-disk caching: a task is done when its output's
+stamp matches (``ula.experiments.cells.staleness``), every output is written atomically, and the driver decides
+what to run from the files. On a cluster the
 output directory must be on storage every node sees (the same path everywhere), and every node needs ula
 installed. A worker process that dies (killed, out of memory, a lost node) makes Ray run its task again, up to
 :data:`RETRIES` times; the task starts over from its outputs on disk (pre-training from its last checkpoint).

@@ -9,6 +9,11 @@ Claims (rows compare per-episode final state errors; "A < B" means A's errors ar
   Ours + Teleop is best (Ours + Teleop < Kinesthetic and each Teleop).
 
 The random-policy ablation is in the results table and the figure, in no claim.
+
+The report is built from the cells that are done (:func:`ula.experiments.cells.staleness`: a valid stamp, whether
+or not the dataset is still there), so it can be made from committed units alone; it says how many (environment,
+seed) units each environment's numbers rest on, and each unit's machine, wall time and CPU seconds (its
+``unit.json``).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import numpy as np
 
 from ula.data import Dataset
 from ula.envs.registry import TASKS
-from ula.experiments import stats
+from ula.experiments import cells, stats
 from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, ReproduceConfig, cell_dir, dataset_path, grid
 from ula.files import write_json_atomic, write_text_atomic
 
@@ -51,13 +56,61 @@ def comparisons(envs: tuple[str, ...]) -> list[stats.Comparison]:
 
 
 def load_results(config: ReproduceConfig, out: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
-    """The result of every finished cell of the grid, by (env, method, seed)."""
+    """The result of every done cell of the grid (by its stamp), by (env, method, seed)."""
     results = {}
     for env, method, seed in grid(config):
-        path = cell_dir(out, env, method, seed) / "result.json"
-        if path.exists():
+        if cells.is_done(cells.Task("cell", env, method, seed), config, out):
+            path = cell_dir(out, env, method, seed) / "result.json"
             results[(env, method, seed)] = json.loads(path.read_text())
     return results
+
+
+def _record(path: Path) -> dict[str, Any] | None:
+    """A unit's record, None when there is none or it cannot be read (it is a record only)."""
+    try:
+        value = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _machine(run: dict[str, Any]) -> str:
+    m = run.get("machine") if isinstance(run.get("machine"), dict) else {}
+    return f"{m.get('cpu', '?')} ({m.get('cores', '?')} cores, {m.get('torch_cpu_capability', '?')})"
+
+
+def units_section(config: ReproduceConfig, out: Path, results: dict) -> str:
+    """Markdown: how many units (seeds) each environment's numbers rest on, and a table of every unit with a done
+    cell: cells done, the machine(s), wall time, summed task time and CPU seconds (from its ``unit.json``)."""
+    expected = {u: sum(1 for e, _m, s in grid(config) if (e, s) == u) for u in cells.all_units(config)}
+    done = {u: sum(1 for (e, _m, s) in results if (e, s) == u) for u in expected}
+    lines = []
+    for env in config.envs:
+        full = [s for (e, s), n in done.items() if e == env and n == expected[(e, s)]]
+        part = [s for (e, s), n in done.items() if e == env and 0 < n < expected[(e, s)]]
+        text = f"- {env}: {len(full)} complete unit(s) of {config.seeds}"
+        text += f" (seeds {', '.join(map(str, full))})" if full else ""
+        text += f"; partial: seeds {', '.join(map(str, part))}" if part else ""
+        lines.append(text)
+    table = ["| unit | cells done | machine | runs | wall time (s) | task time (s) | CPU (s) | others' CPU (s) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for unit, n in done.items():
+        if not n:
+            continue
+        record = _record(cells.unit_record(out, *unit))
+        if record is None:
+            table.append(f"| {cells.unit_name(*unit)} | {n} / {expected[unit]} | not recorded |" + " – |" * 5)
+            continue
+        runs = record.get("runs") if isinstance(record.get("runs"), list) else []
+        runs = [r for r in runs if isinstance(r, dict)]
+        machines = "; ".join(dict.fromkeys(_machine(r) for r in runs)) or "not recorded"
+        sums = [record.get(k) for k in ("wall_s", "task_s", "cpu_s", "other_cpu_s")]
+        sums = [float(x) if isinstance(x, int | float) else None for x in sums]  # a record only: as it reads
+        table.append(f"| {cells.unit_name(*unit)} | {n} / {expected[unit]} | {machines} | {len(runs)} | "
+                     + " | ".join(_fmt(x, 1) for x in sums) + " |")
+    n_units = sum(1 for u, n in done.items() if n == expected[u])
+    return (f"Based on {n_units} complete unit(s) (environment, seed) of the grid's {len(expected)}:\n\n"
+            + "\n".join(lines) + "\n\n" + "\n".join(table))
 
 
 def samples(results: dict[tuple[str, str, int], dict[str, Any]], key: str = "final_error"
@@ -139,8 +192,9 @@ def motion(dataset: Dataset, eps: float = 1e-3) -> tuple[float, float]:
     return moving, float(np.mean(reach))
 
 
-def dataset_table(config: ReproduceConfig, out: Path) -> str:
-    """Markdown table: per (environment, method), how much its datasets move the error variables (mean over seeds)."""
+def dataset_table(config: ReproduceConfig, out: Path, results: dict) -> str:
+    """Markdown table: per (environment, method), how much the datasets of its done cells move the error variables
+    (mean over seeds), as their results recorded it (or from the dataset, for a result that predates that)."""
     lines = [("| environment | method | datasets | pairs | steps moving it (> 1e-3) | mean max displacement "
               "per episode | unit |"), "|---|---|---|---|---|---|---|"]
     for env in config.envs:
@@ -149,8 +203,14 @@ def dataset_table(config: ReproduceConfig, out: Path) -> str:
                 continue
             stats_ = []
             for seed in range(config.seeds):
+                result = results.get((env, method, seed))
                 path = dataset_path(out, env, method, seed)
-                if path.exists():
+                if result is None:
+                    continue
+                if "dataset_motion" in result:
+                    stats_.append((result["n_pairs"], result["dataset_motion"]["moving"],
+                                   result["dataset_motion"]["reach"]))
+                elif path.exists():
                     d = Dataset.load(path)
                     stats_.append((len(d), *motion(d)))
             if not stats_:
@@ -232,17 +292,29 @@ def write(config: ReproduceConfig, out: Path, run_info: dict[str, Any]) -> Path:
     text = f"""# Reproduction: latent actions without demonstrations vs. demonstrations
 
 Preset **{config.preset}** (cell settings: ula.config preset `{config.run_preset}`), environments
-{', '.join(config.envs)}, seeds 0..{config.seeds - 1}, |D| = {config.n_pairs('ours')} (Ours, ablation,
-Ours + Teleop), {config.n_pairs('kinesthetic')} (Kinesthetic), {config.n_pairs('teleop_0')} (Teleop).
+{', '.join(config.envs)}, seeds 0..{config.seeds - 1} (the units done: "Units" below),
+|D| = {config.n_pairs('ours')} (Ours, ablation, Ours + Teleop), {config.n_pairs('kinesthetic')} (Kinesthetic),
+{config.n_pairs('teleop_0')} (Teleop).
 Teleop noise σ: {NOISE_TEXT[config.demo_noise]}. Results and claims use the {primary} simulated human;
 both humans are in "Simulated humans" below.
 
 **Wall time to compute the grid:** {computing:.1f} s ({computing / 3600:.2f} h), summed over the runs in this
 directory that computed tasks. **This run:** {run_info['wall_s']:.1f} s with {run_info['jobs']} worker process(es);
-tasks computed now: {run_info['done']}, cached from earlier runs: {run_info['cached']}, failed:
-{run_info['failed']}, blocked: {run_info['blocked']}. Cell compute time recorded in the results (dataset + decoder +
-evaluation, summed over cells, excluding pre-training and demonstrations): {compute:.1f} s.
+tasks computed now: {run_info['done']}, done before (by their stamps): {run_info['cached']}, skipped (only
+done tasks read them): {run_info.get('skipped', 0)}, failed: {run_info['failed']}, blocked: {run_info['blocked']}.
+Cell compute time recorded in the results (dataset + decoder + evaluation, summed over cells, excluding
+pre-training and demonstrations): {compute:.1f} s.
 All runs in this directory (start: wall time / tasks computed): {history}.
+
+## Units
+
+An (environment, seed) unit is its pre-trainings, demonstrations and every method's cells with both simulated
+humans; units are computed apart (`ula reproduce --unit ENV:SEED`) and their small files committed
+(`--collect`). Wall time: from the start of the unit's first task to the end of its last, summed over the runs
+that computed its tasks (units computed side by side overlap); task time: the tasks' wall times summed; CPU: the
+CPU seconds of the processes that ran them.
+
+{units_section(config, out, results)}
 
 ## Results
 
@@ -273,7 +345,7 @@ lid angle, ball position, end-effector position): the share of steps that change
 rad), and the mean over episodes of the largest distance from the episode's first state. The random-policy
 ablation shows what motion without any learned behaviour gives.
 
-{dataset_table(config, out)}
+{dataset_table(config, out, results)}
 
 ## Claims
 
