@@ -510,6 +510,6 @@ def test_dataset_motion_counts_moving_steps_and_episode_reach(opening_env):
     obs[4:6, col] = [0.0, 0.0005]
     d = data.Dataset(observations=obs, actions=np.zeros((n, 7)), next_observations=nxt,
                      episode=np.array([0, 0, 0, 1, 1, 1]), layout=layout, env_id="ula/Opening-v0", source={})
-    moving, reach = report.motion(d)
+    moving, reach = data.error_motion(d)
     assert moving == pytest.approx(3 / 6)  # 0.01, 0.02 and -0.0205 steps; 0 and 0.0005 are not motion
     assert reach == pytest.approx((0.03 + 0.02) / 2)

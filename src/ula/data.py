@@ -198,6 +198,19 @@ def random_policy(env: Any, rng: np.random.Generator) -> Policy:
     return lambda obs: rng.uniform(low, high)
 
 
+def error_motion(dataset: Dataset, eps: float = 1e-3) -> tuple[float, float]:
+    """How much a dataset moves its error variables: (fraction of steps changing them by more than ``eps``, mean
+    over episodes of the largest distance from the episode's first state)."""
+    a, b = dataset.layout.error_slice
+    obs, nxt = dataset.observations[:, a:b], dataset.next_observations[:, a:b]
+    moving = float(np.mean(np.linalg.norm(nxt - obs, axis=1) > eps))
+    reach = []
+    for e in np.unique(dataset.episode):
+        m = dataset.episode == e
+        reach.append(float(np.max(np.linalg.norm(nxt[m] - obs[m][0], axis=1))))
+    return moving, float(np.mean(reach))
+
+
 def moving_share(cov: dict[str, Any]) -> float:
     """Share of a :func:`coverage`'s pairs that move the variable (either way)."""
     return (cov["increasing_steps"] + cov["decreasing_steps"]) / max(cov["pairs"], 1)

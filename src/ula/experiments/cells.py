@@ -508,8 +508,6 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
     """dataset -> decoder -> simulated-human evaluation -> ``result.json`` (the stages of :mod:`ula.pipeline`),
     stamped; returns the result. The result also records how much the dataset moves the error variables, so the
     report's datasets table needs no dataset file."""
-    from ula.experiments.report import motion  # the report's measure (report imports this module)
-
     start = time.time()
     run = config.run_config(env, seed)
     if human_threads is not None:  # identical results with any thread count; avoids oversubscribing the cores
@@ -529,7 +527,7 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
                           **{f"mean_{k}": r[f"mean_{k}"] for k in EFFORT}, "eval_config": to_dict(ecfg)}
     primary = primary_human(run)
     res = by_human[primary]
-    moving, reach = motion(dataset)
+    moving, reach = data.error_motion(dataset)
     result = {
         "env": env,
         "method": method,

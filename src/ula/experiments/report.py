@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ula.data import Dataset
+from ula.data import Dataset, error_motion
 from ula.envs.registry import TASKS
 from ula.experiments import cells, stats
 from ula.experiments.cells import MAIN_ENVIRONMENTS, METHODS, ReproduceConfig, cell_dir, dataset_path, grid
@@ -179,19 +179,6 @@ def humans_table(config: ReproduceConfig, results: dict) -> str:
     return "\n".join(lines)
 
 
-def motion(dataset: Dataset, eps: float = 1e-3) -> tuple[float, float]:
-    """How much a dataset moves its error variables: (fraction of steps changing them by more than ``eps``, mean
-    over episodes of the largest distance from the episode's first state)."""
-    a, b = dataset.layout.error_slice
-    obs, nxt = dataset.observations[:, a:b], dataset.next_observations[:, a:b]
-    moving = float(np.mean(np.linalg.norm(nxt - obs, axis=1) > eps))
-    reach = []
-    for e in np.unique(dataset.episode):
-        m = dataset.episode == e
-        reach.append(float(np.max(np.linalg.norm(nxt[m] - obs[m][0], axis=1))))
-    return moving, float(np.mean(reach))
-
-
 def dataset_table(config: ReproduceConfig, out: Path, results: dict) -> str:
     """Markdown table: per (environment, method), how much the datasets of its done cells move the error variables
     (mean over seeds), as their results recorded it (or from the dataset, for a result that predates that)."""
@@ -212,7 +199,7 @@ def dataset_table(config: ReproduceConfig, out: Path, results: dict) -> str:
                                    result["dataset_motion"]["reach"]))
                 elif path.exists():
                     d = Dataset.load(path)
-                    stats_.append((len(d), *motion(d)))
+                    stats_.append((len(d), *error_motion(d)))
             if not stats_:
                 continue
             pairs, moving, reach = np.mean(np.array(stats_), axis=0)
