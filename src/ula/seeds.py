@@ -20,6 +20,7 @@ demonstrations                 ``ula reproduce``: 20 + s (:func:`reproduce_demos
                                noise draw from it, episode i resets with 100,000 x that + i
                                (:func:`demo_episodes`: 2,000,000 and up, clear of the rest)
 held-input usability resets    :data:`USABILITY_PLACEMENTS` (1,500,000); reset i seeds its env with that + i
+person-like user's practice    :data:`PRACTICE_PLACEMENTS` (1,600,000); practice reset i: that + i
 =============================  ===========================================================================
 
 These are the offsets the committed results were made with; a plan spawned from ``numpy.random.SeedSequence``
@@ -33,6 +34,9 @@ EVAL_PLACEMENTS = 1_000_000
 """First evaluation placement seed; pre-training, rollouts and selection stay below it."""
 SELECT_PLACEMENTS = 900_000
 """Placement seed of decoder selection."""
+PRACTICE_PLACEMENTS = 1_600_000
+"""Placement seed of the person-like user's practice resets (:mod:`ula.person`), beside the usability resets and
+below the demonstrations'."""
 USABILITY_PLACEMENTS = 1_500_000
 """Placement seed of the held-input usability resets (:mod:`ula.usability`): clear of pre-training, rollouts and
 selection (below 1,000,000), of the evaluation's (1,000,000, and 1,000,000 + 1,000 s in ``ula reproduce``) and of
