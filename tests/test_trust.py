@@ -164,3 +164,12 @@ def test_reset_brings_back_the_initial_state(env_name):
     np.testing.assert_array_equal(backend.state().obs, start)
     backend.reset()
     np.testing.assert_array_equal(backend.state().obs, start)
+
+
+def test_results_say_what_a_person_holding_the_stick_gets(quick_run):
+    results = json.loads((quick_run / "results.json").read_text())
+    for method in ("ours", "random"):
+        held = results["usability"][method]
+        assert held["n_resets"] >= 2 and 0.0 <= held["consistent"] <= 1.0 and 0.0 <= held["scaling"] <= 1.0
+        assert "records" not in held
+    assert "usability_ours" in results["timings_s"]

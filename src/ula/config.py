@@ -24,6 +24,7 @@ from ula.human import HumanConfig
 from ula.latent import LatentConfig
 from ula.pretrain import PretrainConfig, SACConfig
 from ula.settings import parse, plain, settings
+from ula.usability import UsabilityConfig
 
 
 @settings
@@ -40,6 +41,8 @@ class RunConfig:
     """Choice among autoencoders of several seeds by the simulated human (1 candidate: none)."""
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Evaluation with the simulated human."""
+    usability: UsabilityConfig = field(default_factory=UsabilityConfig)
+    """What a person holding the stick gets: each input held from held-out resets, no search (docs/usability.md)."""
 
 
 def _default() -> RunConfig:
@@ -74,6 +77,7 @@ def _quick() -> RunConfig:
         rollout=RolloutConfig(n_pairs=400, n_snapshots=2),
         latent=LatentConfig(epochs=5, hidden=(16, 16)),
         eval=EvalConfig(n_placements=1, human=HumanConfig(grid=5, horizon=1, replan_every=1)),
+        usability=UsabilityConfig(resets=2, hold_s=2.0),
     )
 
 

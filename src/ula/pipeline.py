@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ula import data, decoders, envs, latent, provenance, seeds
+from ula import data, decoders, envs, latent, provenance, seeds, usability
 from ula.checkpoint import Checkpoint
 from ula.config import RunConfig, to_dict
 from ula.data import RolloutConfig
@@ -242,7 +242,9 @@ def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool 
 
     The ablation needs no pre-training, so it runs in a second process beside it (pre-training keeps one core
     busy with one torch thread); ours is then evaluated on every core, beside the ablation's evaluation if that is
-    still running. ``timings_s["total"]`` is the wall time of the whole run. A ``smoke_test`` run (the ``quick``
+    still running. Then both decoders are held as a person holds the stick, with no search (:mod:`ula.usability`:
+    consistency, scaling, reversibility; ``results["usability"]``). ``timings_s["total"]`` is the wall time of
+    the whole run. A ``smoke_test`` run (the ``quick``
     preset) says in its results and its last line that its errors mean nothing.
     """
     out = Path(out)
@@ -272,6 +274,10 @@ def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool 
     finally:
         pool.join()
     timings.update(ablation_timings)
+    ucfg = dataclasses.replace(config.usability, workers=available_cores())
+    held = {m: _timed(timings, f"usability_{m}", usability.measure, env_name,
+                      decoders.load(out / "decoders" / f"{m}.pt", env_id=envs.env_id(env_name)), ucfg)
+            for m in METHODS}
     timings["total"] = round(time.time() - start, 1)
     coverages = {m: json.loads((out / "datasets" / f"coverage_{m}.json").read_text()) for m in METHODS}
     results = {
@@ -281,6 +287,7 @@ def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool 
         "metric": "final_error: |goal - final object state|; closest_error: |goal - closest object state| (m)",
         "methods": methods,
         "coverage": coverages,
+        "usability": {m: {k: v for k, v in u.to_dict().items() if k != "records"} for m, u in held.items()},
         "selection": {m: json.loads(p.read_text()) for m in METHODS
                       if (p := out / "decoders" / f"selection_{m}.json").exists()},
         "timings_s": timings,
@@ -292,7 +299,9 @@ def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool 
                            "say nothing about the method (its results come from the default preset)")
     write_json_atomic(out / "results.json", results)
     for method in METHODS:
-        _log(f"{method:>7}: {error_summary(config.pretrain.env, methods[method])} (n={methods[method]['n']})")
+        _log(f"{method:>7}: {error_summary(config.pretrain.env, methods[method])} (n={methods[method]['n']}); held "
+             f"input, no search: consistent {held[method].consistent:.0%}, scales {held[method].scaling:.0%} of "
+             f"{held[method].n_resets} resets")
     if smoke_test:
         _log(results["note"])
     _log(f"results: {out / 'results.json'} (total {timings['total']} s)")
