@@ -23,6 +23,15 @@ contains z = 0 (the released stick), with the simulator as the transition model 
 * Stopping: the human keeps the stick released (z = 0, which the decoder maps to zero velocity) unless some
   z lowers J by more than ``tolerance`` -- as a person lets go of the stick when no push helps. Once the
   stick is released and nothing moves, the human stays put (the same state gives the same choice).
+* Exact shortcuts (``shortcuts``, on by default; off: the reference path, kept for tests and benchmarks): the
+  same decisions, bit for bit, for less simulation. The physics of one look-ahead row (one plan, one control
+  step) depends on nothing but its state and its control -- ``mujoco.rollout`` starts each row afresh, its
+  warm-start zeroed -- so a row already run from the same state, with the same decoded control, is taken from
+  the look-ahead just made instead of being run again (the first strokes of a two-stroke search hold the same
+  inputs from the same state for ``horizon`` steps; reused wherever the decoder gives the same bits in the
+  search's batch as in the look-ahead's), and a :class:`LookaheadCache` shared by the episodes of one placement and
+  start (their goals, and the greedy and the two-stroke human on one decoder) hands back whole look-aheads made
+  from the same state, keyed by the exact bytes of everything they read. Nothing is reused on a near match.
 * What J compares (:class:`Objective`): by default the env's state-error entries and the hand's distance to the
   nearest object; a task of several steps (the household trial) aims it at other entries and at one place for
   the hand (e.g. the cup's grasp) step by step, with :meth:`SimulatedHuman.aim`.
@@ -39,7 +48,7 @@ import numpy as np
 from mujoco import rollout
 from pydantic import Field
 
-from ula.envs.base import PandaTaskEnv
+from ula.envs.base import MUTABLE_MODEL_FIELDS, PandaTaskEnv
 from ula.errors import ConfigError
 from ula.latent import DecoderFile
 from ula.settings import NonNegative, NonNegativeFloat, Positive, PositiveFloat, settings
@@ -122,6 +131,78 @@ def latent_grid(grid: int, latent_dim: int) -> np.ndarray:
     return z[order]
 
 
+def _bytes_key(arrays: tuple[np.ndarray, ...]) -> tuple[tuple[str, tuple[int, ...], bytes], ...]:
+    """The exact content of ``arrays`` as a hashable key: dtype, shape and bytes of each (no rounding: two keys are
+    equal only where every bit is)."""
+    return tuple((a.dtype.str, a.shape, a.tobytes()) for a in (np.asarray(x) for x in arrays))
+
+
+_Lookahead = tuple[list[np.ndarray], list[float], tuple[np.ndarray, ...]]
+"""What a look-ahead leaves for any goal: each plan's end object state and end distance of the hand from where the
+objective wants it (what J and the object error are computed from), and the end states (physics, observation,
+control)."""
+
+
+class _RunStep:
+    """One control step of a look-ahead that ran: its rows' states and controls going in, and their end states and
+    observations, with an index by the exact bytes of (state, control) made on first use."""
+
+    def __init__(self, states: np.ndarray, ctrl: np.ndarray, after: np.ndarray, seen: np.ndarray) -> None:
+        self.states, self.ctrl, self.after, self.seen = states, ctrl, after, seen
+        self._index: dict[bytes, int] | None = None
+
+    def find(self, key: bytes) -> int | None:
+        if self._index is None:
+            self._index = {self.states[i].tobytes() + self.ctrl[i].tobytes(): i for i in range(len(self.states))}
+        return self._index.get(key)
+
+
+class LookaheadCache:
+    """Look-aheads (:meth:`SimulatedHuman.simulate`) by their exact inputs, shared by the simulated humans that drive
+    one environment with one decoder.
+
+    A look-ahead's physics and decoded actions do not depend on the goal, so the episodes of one placement and start
+    state, which differ in goal alone, make the same look-aheads from the same states until their choices part; and
+    the greedy and the two-stroke human choose alike until the first two-stroke plan. The key holds every bit the
+    look-ahead reads: the start states, observations and controls, the plans, which equalities are on, the model
+    arrays a task changes between episodes (:data:`ula.envs.base.MUTABLE_MODEL_FIELDS`) and the objective; a
+    near match is a miss. :meth:`clear` it between placements to bound its memory.
+
+    Args:
+        env: the (unwrapped) environment the humans drive.
+        decoder: their decoder.
+    """
+
+    def __init__(self, env: PandaTaskEnv, decoder: DecoderFile) -> None:
+        self.env = env
+        self.decoder = decoder
+        self._entries: dict[Any, _Lookahead] = {}
+        self.hits = 0
+        """Look-aheads handed back instead of run."""
+        self.misses = 0
+        """Look-aheads run (and kept)."""
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def clear(self) -> None:
+        """Forget every look-ahead kept (the counts stay)."""
+        self._entries.clear()
+
+    def get(self, key: Any) -> _Lookahead | None:
+        found = self._entries.get(key)
+        if found is None:
+            self.misses += 1
+        else:
+            self.hits += 1
+        return found
+
+    def put(self, key: Any, value: _Lookahead) -> None:
+        for a in value[2]:
+            a.flags.writeable = False  # handed to every later caller: none may change it
+        self._entries[key] = value
+
+
 class SimulatedHuman:
     """Greedy goal-directed user of a decoder in one environment.
 
@@ -129,13 +210,29 @@ class SimulatedHuman:
         env: the (unwrapped) task environment being driven.
         decoder: the latent-action decoder.
         config: settings.
+        shortcuts: take the exact shortcuts (the module's docstring: identical decisions); False runs the
+            reference look-ahead, one rollout of every row.
+        cache: look-aheads shared with other humans on this env and decoder (:class:`LookaheadCache`; with
+            ``shortcuts`` only); None keeps none across decisions.
     """
 
-    def __init__(self, env: PandaTaskEnv, decoder: DecoderFile, config: HumanConfig) -> None:
+    def __init__(self, env: PandaTaskEnv, decoder: DecoderFile, config: HumanConfig, shortcuts: bool = True,
+                 cache: LookaheadCache | None = None) -> None:
         decoder.check_env(env.spec.id if env.spec else decoder.env_id, env.layout)
+        if cache is not None and (cache.env is not env or cache.decoder is not decoder):
+            raise ConfigError("a look-ahead cache serves the humans of one environment and one decoder: make one "
+                              "per (env, decoder) pair")
         self.env = env
         self.decoder = decoder
         self.config = config
+        self.shortcuts = shortcuts
+        self.cache = cache if shortcuts else None
+        # The observation assembled from the state's joint positions and object_state, as PandaTaskEnv.observation
+        # does, unless a task defines its own.
+        self._lean_obs = (type(env).observation is PandaTaskEnv.observation
+                          and type(env).joint_positions is PandaTaskEnv.joint_positions)
+        self._rows: list[list[_RunStep]] = []
+        self._rows_from: Any = None
         self.candidates = latent_grid(config.grid_size(decoder.latent_dim), decoder.latent_dim)
         # Strokes of the two-stroke plans: at most ``grid`` inputs each (11 for 1-D, 3 x 3 for 2-D), so that the
         # pairs stay ~grid^2.
@@ -193,10 +290,21 @@ class SimulatedHuman:
                  ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
         """Run plans of inputs, (n, steps, d), one z per control step, from the current state or from ``start``.
 
+        With :attr:`shortcuts`, :meth:`_simulate_exact` (the same result, bit for bit, from less physics);
+        otherwise :meth:`_simulate_reference`.
+
         Returns:
             J and the object error at the end of each plan, and the end states (physics state, observation,
-            control) to continue from.
+            control) to continue from (read-only where they came from a :class:`LookaheadCache`).
         """
+        if self.shortcuts:
+            return self._simulate_exact(goal, plans, start)
+        return self._simulate_reference(goal, plans, start)
+
+    def _simulate_reference(self, goal: np.ndarray, plans: np.ndarray, start: tuple[np.ndarray, ...] | None = None
+                            ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+        """:meth:`simulate` without shortcuts: every row of every step rolled out, every end measured by
+        :meth:`cost` and :meth:`error` (the reference the exact shortcuts are checked against)."""
         env = self.env
         n = len(plans)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -225,8 +333,118 @@ class SimulatedHuman:
                     errors[i] = self.error(self._probe, goal)
         return costs, errors, (states, obs, ctrl)
 
+    def _simulate_exact(self, goal: np.ndarray, plans: np.ndarray, start: tuple[np.ndarray, ...] | None
+                        ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+        """:meth:`simulate` by the exact shortcuts: a look-ahead from the :class:`LookaheadCache` where one was
+        made from the same inputs, else :meth:`_run_plans`; J and the object error are then computed from the ends
+        with the very operations of :meth:`cost` and :meth:`error`."""
+        env = self.env
+        from_env = start is None
+        if from_env:
+            start = (env.physics_state()[None], env.observation()[None], env.data.ctrl[None])
+        model = b"".join(getattr(env.model, f).tobytes() for f in MUTABLE_MODEL_FIELDS)
+        inputs = (model, env.data.eq_active.tobytes(), _bytes_key(start))
+        key = found = None
+        if self.cache is not None:
+            key = (self.objective, inputs, _bytes_key((plans,)))
+            found = self.cache.get(key)
+        if found is None:
+            found = self._run_plans(plans, start, inputs if from_env else None)
+            if self.cache is not None:
+                self.cache.put(key, found)
+        objects, reaches, ends = found
+        n = len(plans)
+        costs, errors = np.empty(n), np.empty(n)
+        for i in range(n):  # cost() and error(), term for term, on the kept end object state and reach
+            err = objects[i][self._err] - goal
+            costs[i] = float(err @ err + self._reach_weight * reaches[i] ** 2)
+            errors[i] = float(np.linalg.norm(err))
+        return costs, errors, ends
+
+    def _run_plans(self, plans: np.ndarray, start: tuple[np.ndarray, ...], rows_from: Any) -> _Lookahead:
+        """The physics of :meth:`_simulate_reference`, step by step the same, with two exact economies.
+
+        * Rows already run: with ``rows_from`` (the exact inputs of a start at the env's current state), a row
+          whose state and decoded control are bitwise those of a row run earlier from the same start (by the
+          look-ahead just made) takes that row's end state and observation instead of being rolled out again:
+          ``mujoco.rollout`` runs each row on its own, from its state with the warm-start zeroed, so the row's
+          physics is a function of those bytes alone. Where batching changes the decoded bits, the row simply
+          misses and is run.
+        * Observations: the joint positions are copied from the states for all rows at once (what
+          ``mj_setState`` puts in ``qpos``), and each end's object state is read once for J, the error and the
+          observation.
+        """
+        env = self.env
+        n, steps = len(plans), plans.shape[1]
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        states, obs, ctrl = (np.repeat(x, n // len(x), axis=0) for x in start)
+        eq_active = np.broadcast_to(env.data.eq_active.astype(np.float64), (n, env.n_substeps, env.model.neq))
+        self._probe.eq_active[:] = env.data.eq_active
+        if rows_from is not None and rows_from != self._rows_from:
+            self._rows, self._rows_from = [], rows_from
+        earlier = self._rows if rows_from is not None else []  # look-aheads run from this very start
+        record: list[_RunStep] = []
+        nq = len(self._state_q)
+        objects: list[np.ndarray] = [np.empty(0)] * n
+        reaches: list[float] = [0.0] * n
+        for h in range(steps):
+            last = h == steps - 1
+            actions = self.decoder(plans[:, h], obs)
+            ctrl[:, env.arm_ctrl], states[:, self._state_act] = env.commands(
+                actions, states[:, self._state_q], states[:, self._state_act], ctrl[:, env.arm_ctrl])
+            run = list(range(n))
+            after, seen = np.empty_like(states), np.empty_like(obs)
+            ran = [steps_[h] for steps_ in earlier if len(steps_) > h]
+            if ran:
+                run = []
+                for i in range(n):
+                    key = states[i].tobytes() + ctrl[i].tobytes()
+                    for step in ran:
+                        j = step.find(key)
+                        if j is not None:
+                            after[i], seen[i] = step.after[j], step.seen[j]
+                            break
+                    else:
+                        run.append(i)
+            if run:
+                sub = run if len(run) < n else slice(None)
+                control = np.concatenate([np.repeat(ctrl[sub, None, :], env.n_substeps, axis=1), eq_active[sub]],
+                                         axis=2)
+                traj, _ = self._pool.rollout(env.model, self._scratch, states[sub], control, nstep=env.n_substeps,
+                                             control_spec=CONTROL_SPEC)
+                after[sub] = traj[:, -1]
+                if self._lean_obs:
+                    seen[sub, :nq] = after[sub][:, self._state_q]
+            for i in run:
+                mujoco.mj_setState(env.model, self._probe, after[i], spec)
+                mujoco.mj_kinematics(env.model, self._probe)
+                if self._lean_obs:
+                    held = env.object_state(self._probe)
+                    seen[i, nq:] = held
+                else:
+                    seen[i] = env.observation(self._probe)
+                    if last:
+                        held = env.object_state(self._probe)
+                if last:
+                    objects[i] = np.array(held)  # a copy: kept past the probe's next state
+                    reaches[i] = self.reach(self._probe)
+            if rows_from is not None:
+                record.append(_RunStep(states, ctrl.copy(), after, seen))
+            if last and len(run) < n:
+                for i in sorted(set(range(n)) - set(run)):
+                    mujoco.mj_setState(env.model, self._probe, after[i], spec)
+                    mujoco.mj_kinematics(env.model, self._probe)
+                    objects[i] = np.array(env.object_state(self._probe))
+                    reaches[i] = self.reach(self._probe)
+            # The next step's commands write into its states: a recorded step keeps its own.
+            states, obs = (after.copy() if rows_from is not None else after), seen
+        if rows_from is not None:
+            self._rows.append(record)
+        return objects, reaches, (states, obs, ctrl)
+
     def reset(self) -> None:
         """Forget the previous decisions and plans (call at the start of an episode)."""
+        self._rows, self._rows_from = [], None
         self._rest: tuple[np.ndarray, np.ndarray, float] | None = None
         self._plan: list[tuple[np.ndarray, float]] = []
         self._failed: tuple[np.ndarray, np.ndarray] | None = None
