@@ -39,11 +39,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ula import data, latent, pipeline, provenance, seeds
+from ula import data, decoders, envs, latent, pipeline, provenance, seeds
 from ula.config import RunConfig, load_preset, to_dict
 from ula.envs import registry
 from ula.errors import ConfigError
-from ula.evaluate import EFFORT
+from ula.evaluate import EFFORT, evaluate_humans
 from ula.files import atomic_path, write_json_atomic
 from ula.human import HumanConfig
 
@@ -519,10 +519,11 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
                                           cell_dir(out, env, method, seed) / "decoder.pt")
     t_train = time.time()
     by_human = {}
-    for name, human in humans(run).items():
+    both = humans(run)  # in one pass: the greedy human's episodes fork off the two-stroke one's where they part
+    decoder = decoders.load(decoder_path, env_id=envs.env_id(env))
+    for (name, human), r in zip(both.items(), evaluate_humans(env, decoder, run.eval, list(both.values()),
+                                                               label=f"{env}/{method}/seed{seed}", progress=False)):
         ecfg = dataclasses.replace(run.eval, human=human)
-        r = pipeline.evaluate_decoder(env, decoder_path, ecfg, label=f"{env}/{method}/seed{seed} {name}",
-                                      progress=False)
         by_human[name] = {**{k: r[k] for k in ("final_error", "closest_error", "episodes")},
                           **{f"mean_{k}": r[f"mean_{k}"] for k in EFFORT}, "eval_config": to_dict(ecfg)}
     primary = primary_human(run)
