@@ -173,3 +173,7 @@ def test_results_say_what_a_person_holding_the_stick_gets(quick_run):
         assert held["n_resets"] >= 2 and 0.0 <= held["consistent"] <= 1.0 and 0.0 <= held["scaling"] <= 1.0
         assert "records" not in held
     assert "usability_ours" in results["timings_s"]
+    for method in ("ours", "random"):
+        person = results["person"][method]
+        assert person["human"] == "person" and person["n"] == results["methods"][method]["n"]
+        assert person["mean_searches"] == 0.0  # no look-ahead

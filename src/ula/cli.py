@@ -74,6 +74,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--placements", type=int_in(1, MAX_PLACEMENTS), default=None, help="number of placements")
     p.add_argument("--workers", type=count, default=None,
                    help="processes the episodes are shared among (default: every core; results do not depend on it)")
+    p.add_argument("--human", choices=("preset", "greedy", "two-stroke", "person"), default="preset",
+                   help="who drives: the preset's simulated human, the paper's greedy one (the best held input), the "
+                        "two-stroke one (also two held inputs in a row), both planning with the simulator; or the "
+                        "person-like user (5 minutes of practice, then no simulator: ula.person)")
     p = sub.add_parser("reproduce", help="every environment x method x seed of the paper's comparison, then a report")
     p.add_argument("--preset", choices=("quick", "budget", "full"), default="quick",
                    help="quick (smoke), budget (a fifth of the SAC budget: 2 h on 2 cores) or full (as `ula run`)")
@@ -204,24 +208,36 @@ def _stage(args: argparse.Namespace, config: RunConfig, preset: str, out: Path) 
             ecfg = dataclasses.replace(ecfg, placement_seed=args.placement_seed)
         if args.placements is not None:
             ecfg = dataclasses.replace(ecfg, n_placements=args.placements)
-        path = out / _eval_name(args.decoder, ecfg.placement_seed)
-        result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg,
-                                           workers=args.workers or available_cores())
+        human = args.human
+        if human in ("greedy", "two-stroke"):
+            from ula.experiments.cells import humans
+
+            ecfg = dataclasses.replace(ecfg, human=humans(config)[human])
+        path = out / _eval_name(args.decoder, ecfg.placement_seed, "" if human == "preset" else human)
+        if human == "person":
+            from ula import decoders, envs, person
+
+            result = person.evaluate(args.env, decoders.load(args.decoder, env_id=envs.env_id(args.env)), ecfg,
+                                     config.person)
+        else:
+            result = pipeline.evaluate_decoder(args.env, args.decoder, ecfg,
+                                               workers=args.workers or available_cores())
+        record = to_dict(config.person) if human == "person" else None
         write_json_atomic(path, {"decoder": str(args.decoder), "preset": preset, "eval": to_dict(ecfg),
-                                 "machine": provenance.machine(), **result})
+                                 "human": human, "person": record, "machine": provenance.machine(), **result})
         print(f"{pipeline.error_summary(args.env, result)} over {result['n']} episodes -> {path}")
     return 0
 
 
-def _eval_name(decoder: Path, placement_seed: int) -> str:
-    """The file name of ``ula eval``'s result: ``eval_<decoder stem>_<seed>.json``, the stem cut to 80 characters
-    and a hash of the whole stem added where it is longer, so that a long decoder name cannot make the result
-    unwritable after the whole evaluation."""
+def _eval_name(decoder: Path, placement_seed: int, human: str = "") -> str:
+    """The file name of ``ula eval``'s result: ``eval_<decoder stem>_<seed>[_<human>].json``, the stem cut to 80
+    characters and a hash of the whole stem added where it is longer, so that a long decoder name cannot make the
+    result unwritable after the whole evaluation."""
     stem = decoder.stem
     if len(stem.encode("utf-8", "surrogateescape")) > 80:
         digest = hashlib.sha256(stem.encode("utf-8", "surrogateescape")).hexdigest()[:12]
         stem = f"{stem.encode('utf-8', 'surrogateescape')[:80].decode('utf-8', 'ignore')}-{digest}"
-    return f"eval_{stem}_{placement_seed}.json"
+    return f"eval_{stem}_{placement_seed}{'_' + human if human else ''}.json"
 
 
 def _demos(args: argparse.Namespace) -> int:

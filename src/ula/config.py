@@ -22,6 +22,7 @@ from ula.errors import ConfigError
 from ula.evaluate import EvalConfig, SelectConfig
 from ula.human import HumanConfig
 from ula.latent import LatentConfig
+from ula.person import PersonConfig
 from ula.pretrain import PretrainConfig, SACConfig
 from ula.settings import parse, plain, settings
 from ula.usability import UsabilityConfig
@@ -43,6 +44,8 @@ class RunConfig:
     """Evaluation with the simulated human."""
     usability: UsabilityConfig = field(default_factory=UsabilityConfig)
     """What a person holding the stick gets: each input held from held-out resets, no search (docs/usability.md)."""
+    person: PersonConfig = field(default_factory=PersonConfig)
+    """The person-like user that also drives the evaluation's episodes: practice, then no simulator (``ula.person``)."""
 
 
 def _default() -> RunConfig:
@@ -78,6 +81,7 @@ def _quick() -> RunConfig:
         latent=LatentConfig(epochs=5, hidden=(16, 16)),
         eval=EvalConfig(n_placements=1, human=HumanConfig(grid=5, horizon=1, replan_every=1)),
         usability=UsabilityConfig(resets=2, hold_s=2.0),
+        person=PersonConfig(practice_s=20.0),
     )
 
 

@@ -633,3 +633,27 @@ def run_episode(env: Any, user: PersonLikeUser, goal: np.ndarray, options: dict[
         "off_table": base.off_table(),
         "switches": user.switches,
     }
+
+
+def evaluate(env_name: str, decoder: DecoderFile, config: Any, person: PersonConfig | None = None) -> dict[str, Any]:
+    """The person-like user's evaluation of ``decoder``: one practice, then the episodes of ``config`` (an
+    :class:`ula.evaluate.EvalConfig`: the simulated human's placements, starts and goals, seeded as it seeds them),
+    summarised as :func:`ula.evaluate.evaluate` summarises its own, with the practice table under ``practice``."""
+    from ula.evaluate import _cases, _summary
+
+    user = PersonLikeUser(person)
+    table = user.practice(env_name, decoder)
+    env = envs.make(env_name)
+    episodes = []
+    try:
+        for i, (placement, start, goal) in enumerate(_cases(env_name, config)):
+            options = {**start, "placement": placement, "q": envs.robot.HOME_Q}
+            r = run_episode(env, user, goal, options, seed=config.placement_seed + i)
+            episodes.append({"placement": placement, "start": {k: float(v) for k, v in start.items()},
+                             "goal": [float(x) for x in goal], "final_error": r["final_error"],
+                             "closest_error": r["closest_error"], "final_state": r["trajectory"][-1],
+                             "off_table": r["off_table"], "switches": r["switches"],
+                             **{k: r[k] for k in ("input_changes", "searches", "detours")}})
+    finally:
+        env.close()
+    return {**_summary(episodes), "practice": table.to_dict(), "human": "person"}

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ula import data, decoders, envs, latent, provenance, seeds, usability
+from ula import data, decoders, envs, latent, person, provenance, seeds, usability
 from ula.checkpoint import Checkpoint
 from ula.config import RunConfig, to_dict
 from ula.data import RolloutConfig
@@ -243,8 +243,9 @@ def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool 
     The ablation needs no pre-training, so it runs in a second process beside it (pre-training keeps one core
     busy with one torch thread); ours is then evaluated on every core, beside the ablation's evaluation if that is
     still running. Then both decoders are held as a person holds the stick, with no search (:mod:`ula.usability`:
-    consistency, scaling, reversibility; ``results["usability"]``). ``timings_s["total"]`` is the wall time of
-    the whole run. A ``smoke_test`` run (the ``quick``
+    consistency, scaling, reversibility; ``results["usability"]``), and driven by the person-like user
+    (:mod:`ula.person`: practice, then no simulator; ``results["person"]``) on the evaluation's episodes: what
+    a person gets, beside the planner's numbers. ``timings_s["total"]`` is the wall time of the whole run. A ``smoke_test`` run (the ``quick``
     preset) says in its results and its last line that its errors mean nothing.
     """
     out = Path(out)
@@ -275,9 +276,10 @@ def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool 
         pool.join()
     timings.update(ablation_timings)
     ucfg = dataclasses.replace(config.usability, workers=available_cores())
-    held = {m: _timed(timings, f"usability_{m}", usability.measure, env_name,
-                      decoders.load(out / "decoders" / f"{m}.pt", env_id=envs.env_id(env_name)), ucfg)
-            for m in METHODS}
+    files = {m: decoders.load(out / "decoders" / f"{m}.pt", env_id=envs.env_id(env_name)) for m in METHODS}
+    held = {m: _timed(timings, f"usability_{m}", usability.measure, env_name, files[m], ucfg) for m in METHODS}
+    by_person = {m: _timed(timings, f"person_{m}", person.evaluate, env_name, files[m], config.eval, config.person)
+                 for m in METHODS}
     timings["total"] = round(time.time() - start, 1)
     coverages = {m: json.loads((out / "datasets" / f"coverage_{m}.json").read_text()) for m in METHODS}
     results = {
@@ -288,6 +290,7 @@ def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool 
         "methods": methods,
         "coverage": coverages,
         "usability": {m: {k: v for k, v in u.to_dict().items() if k != "records"} for m, u in held.items()},
+        "person": by_person,
         "selection": {m: json.loads(p.read_text()) for m in METHODS
                       if (p := out / "decoders" / f"selection_{m}.json").exists()},
         "timings_s": timings,
@@ -301,7 +304,8 @@ def run(config: RunConfig, out: Path, preset: str = "default", smoke_test: bool 
     for method in METHODS:
         _log(f"{method:>7}: {error_summary(config.pretrain.env, methods[method])} (n={methods[method]['n']}); held "
              f"input, no search: consistent {held[method].consistent:.0%}, scales {held[method].scaling:.0%} of "
-             f"{held[method].n_resets} resets")
+             f"{held[method].n_resets} resets; person-like user: "
+             f"{registry.task(env_name).show(by_person[method]['mean_final_error'])}")
     if smoke_test:
         _log(results["note"])
     _log(f"results: {out / 'results.json'} (total {timings['total']} s)")
