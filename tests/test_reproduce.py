@@ -408,6 +408,9 @@ def test_quick_cli_writes_report_and_figure_then_skips(tmp_path, capsys, quick_r
     assert "| opening | Ours | 1 | 400 |" in text and "| opening | Random (ablation) | 1 | 400 |" in text  # datasets
     result = json.loads((out / "cells" / "opening" / "ours" / "seed0" / "result.json").read_text())
     assert len(result["final_error"]) == len(result["closest_error"]) == 6 and result["unit"] == "m"
+    person = result["humans"]["person"]  # the same episodes, driven by the person-like user
+    assert len(person["final_error"]) == 6 and person["mean_searches"] == 0.0
+    assert "person-like user: final error" in text
     assert (out / "shared" / "opening" / "seed0" / "ours" / "pretrain_done.json").exists()
     for method in ("ours", "random"):  # one stage API: a cell makes what ``ula run`` with its settings makes
         cell, run = out / "cells" / "opening" / method / "seed0", quick_run

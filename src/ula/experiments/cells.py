@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ula import data, decoders, envs, latent, pipeline, provenance, seeds
+from ula import data, decoders, envs, latent, person, pipeline, provenance, seeds
 from ula.config import RunConfig, load_preset, to_dict
 from ula.envs import registry
 from ula.errors import ConfigError
@@ -282,7 +282,7 @@ def settings(task: Task, config: ReproduceConfig, out: Path) -> dict[str, Any]:
     evaluation = to_dict(run.eval)
     evaluation["human"].pop("threads", None)
     made = {"task": "cell", "env": task.env, "method": task.name, "seed": task.seed, "latent": to_dict(run.latent),
-            "select": to_dict(run.select), "eval": evaluation}
+            "select": to_dict(run.select), "eval": evaluation, "person": to_dict(run.person)}
     m = METHODS[task.name]
     if m.source == "demos":
         made["demos"] = settings(Task("demos", task.env, task.name, task.seed), config, out)
@@ -526,6 +526,9 @@ def run_cell(config: ReproduceConfig, out: Path, env: str, method: str, seed: in
         ecfg = dataclasses.replace(run.eval, human=human)
         by_human[name] = {**{k: r[k] for k in ("final_error", "closest_error", "episodes")},
                           **{f"mean_{k}": r[f"mean_{k}"] for k in EFFORT}, "eval_config": to_dict(ecfg)}
+    r = person.evaluate(env, decoder, run.eval, run.person)  # the same episodes, driven with no simulator
+    by_human["person"] = {**{k: r[k] for k in ("final_error", "closest_error", "episodes")},
+                          **{f"mean_{k}": r[f"mean_{k}"] for k in EFFORT}, "person_config": to_dict(run.person)}
     primary = primary_human(run)
     res = by_human[primary]
     moving, reach = data.error_motion(dataset)

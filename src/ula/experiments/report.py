@@ -157,9 +157,11 @@ def results_table(config: ReproduceConfig, results: dict) -> tuple[str, list[dic
 
 
 def humans_table(config: ReproduceConfig, results: dict) -> str:
-    """Markdown table: each cell's mean final error with both simulated humans, and the effort each spent."""
-    lines = [("| environment | method | greedy: final error | two-stroke: final error | input changes / episode "
-              "(greedy / two-stroke) | two-stroke searches / episode | unit |"), "|---|---|---|---|---|---|---|"]
+    """Markdown table: each cell's mean final error with both simulated humans and the person-like user, and the
+    effort the humans spent."""
+    lines = [("| environment | method | greedy: final error | two-stroke: final error | person-like user: final error "
+              "| input changes / episode (greedy / two-stroke) | two-stroke searches / episode | unit |"),
+             "|---|---|---|---|---|---|---|---|"]
     for env in config.envs:
         for method in config.methods:
             cells = [r["humans"] for (e, m, _s), r in sorted(results.items()) if e == env and m == method
@@ -173,8 +175,10 @@ def humans_table(config: ReproduceConfig, results: dict) -> str:
                 return float(np.mean([c[name][key] for c in cells]))  # the same episodes per seed
 
             changes = f"{mean('greedy', 'mean_input_changes'):.1f} / {mean('two-stroke', 'mean_input_changes'):.1f}"
+            people = [x for c in cells if "person" in c for x in c["person"]["final_error"]]
+            person_error = _fmt(float(np.mean(people))) if people else "-"
             lines.append(f"| {env} | {METHODS[method].label} | {_fmt(mean('greedy', 'final_error'))} | "
-                         f"{_fmt(mean('two-stroke', 'final_error'))} | {changes} | "
+                         f"{_fmt(mean('two-stroke', 'final_error'))} | {person_error} | {changes} | "
                          f"{mean('two-stroke', 'mean_searches'):.1f} | {TASKS[env].unit} |")
     return "\n".join(lines)
 
@@ -322,6 +326,8 @@ Each decoder driven by the paper's *greedy* human (the best input held over its 
 same episodes. Effort per episode: input changes a person would make, and the two-stroke searches, each of which
 weighs every pair of strokes, which a person could not. A planner strong enough makes even a decoder trained on
 random motion look usable; where the two-stroke column is far below the greedy one, the decoder needs planning.
+The person-like user (`ula.person`) drives the same episodes after five minutes of practice, with no simulator:
+what a person holding the stick could expect.
 
 {humans_table(config, results)}
 
