@@ -19,16 +19,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from decoder_files import env_of, name_of
 
-from ula import decoders
+from ula import decoders, provenance
 from ula.envs import registry
 from ula.provenance import CpuShare, machine
 from ula.settings import plain
@@ -49,29 +48,6 @@ def default_decoders() -> list[Path]:
         for run in runs:
             out += [p for p in (run / "ours.pt", run / "random.pt") if p.is_file()]
     return out
-
-
-def env_of(path: Path, override: str | None) -> str:
-    """The environment a decoder is measured on (see the module docstring)."""
-    if override:
-        return override
-    config = path.parent / "config.json"
-    if config.is_file():
-        env = json.loads(config.read_text()).get("pretrain", {}).get("env")
-        if env:
-            return str(ROOT / env) if not Path(env).is_absolute() and (ROOT / env).exists() else env
-    env_id = decoders.load(path).env_id
-    task = registry.builtin(env_id)
-    if task is None:
-        sys.exit(f"held_input: {path} was made for {env_id}; give its scene with --env")
-    return task.name
-
-
-def name_of(path: Path) -> str:
-    path = path.resolve()
-    if path.parent == (ROOT / "src" / "ula" / "decoders"):
-        return f"shipped {path.stem}"
-    return f"{path.parent.name}/{path.stem}"
 
 
 def task_of(env: str) -> str:
@@ -124,8 +100,8 @@ def main() -> None:
     measured: dict[str, tuple[str, Usability]] = {}
     out = []
     for path in paths:
-        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-        env = env_of(Path(path), args.env)
+        digest = provenance.digest(path)
+        env = env_of(Path(path), args.env, prog="held_input")
         name = name_of(Path(path))
         if digest in measured:
             first, result = measured[digest]

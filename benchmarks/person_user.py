@@ -26,19 +26,18 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import os
 import re
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from decoder_files import SHIPPED, env_of, name_of
 
-from ula import decoders, envs
+from ula import decoders, envs, provenance
 from ula.config import load_preset
 from ula.envs import registry
 from ula.evaluate import _cases
@@ -49,7 +48,6 @@ from ula.study.participants import population
 from ula.study.simulate import SimulatedStudy
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ROOT / "src" / "ula" / "decoders"
 DEFAULT_RUNS = ROOT / "docs" / "results" / "default"
 ORDERED = ROOT / "docs" / "results" / "ordered_latent" / "opening_s0"
 WITHIN = 0.02
@@ -63,36 +61,16 @@ def default_decoders() -> list[Path]:
             + sorted(ORDERED.glob("*.pt")))
 
 
-def digest(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def run_folder(path: Path) -> Path | None:
     """The run folder the decoder's figures are in: its own, or the ``default`` run whose ``ours.pt`` has its bytes."""
     if (path.parent / "results.json").is_file():
         return path.parent
-    mine = digest(path)
+    mine = provenance.digest(path)
     for run in sorted(DEFAULT_RUNS.iterdir()):
-        if (run / "ours.pt").is_file() and (run / "results.json").is_file() and digest(run / "ours.pt") == mine:
+        ours = run / "ours.pt"
+        if ours.is_file() and (run / "results.json").is_file() and provenance.digest(ours) == mine:
             return run
     return None
-
-
-def env_of(path: Path, override: str | None) -> str:
-    """The environment a decoder is driven on (see the module docstring)."""
-    if override:
-        return override
-    folder = run_folder(path) or path.parent
-    config = folder / "config.json"
-    if config.is_file():
-        env = json.loads(config.read_text()).get("pretrain", {}).get("env")
-        if env:
-            return str(ROOT / env) if not Path(env).is_absolute() and (ROOT / env).exists() else env
-    env_id = decoders.load(path).env_id
-    task = registry.builtin(env_id)
-    if task is None:
-        sys.exit(f"person_user: {path} was made for {env_id}; give its scene with --env")
-    return task.name
 
 
 def planner(path: Path) -> tuple[float | None, int | None, str]:
@@ -107,13 +85,6 @@ def planner(path: Path) -> tuple[float | None, int | None, str]:
         if "mean_final_error" in ev:
             return float(ev["mean_final_error"]), ev.get("n"), own.name
     return None, None, "-"
-
-
-def name_of(path: Path) -> str:
-    path = path.resolve()
-    if path.parent == SHIPPED:
-        return f"shipped {path.stem}"
-    return f"{path.parent.name}/{path.stem}"
 
 
 def drive(path: Path, env: str, n_placements: int, config: PersonConfig) -> dict[str, Any]:
@@ -203,8 +174,8 @@ def main() -> None:
     out = []
     for path in paths:
         path = Path(path)
-        key = digest(path)
-        env = env_of(path, args.env)
+        key = provenance.digest(path)
+        env = env_of(path, args.env, run_folder(path) or path.parent, prog="person_user")
         task = registry.task(env)
         n = args.placements or load_preset("default", env, 0).eval.n_placements
         plan = planner(path)
