@@ -176,6 +176,24 @@ class _Quittable(BrowserKeyboardDevice):
         return dataclasses.replace(sample, actions=(Action.QUIT,)) if self.stop.is_set() else sample
 
 
+def _start_session(backend, view: WebView, duration_s: float):
+    """Start a teleop session on the browser keys in a thread; returns the call that quits it, waits for it and
+    gives its result."""
+    device = _Quittable(view)
+    device.connect()
+    result: dict = {}
+    worker = threading.Thread(target=lambda: result.update(res=run_session(
+        backend, device, EndEffectorMapping(), view, TeleopConfig(duration_s=duration_s))), daemon=True)
+    worker.start()
+
+    def stop():
+        device.stop.set()
+        worker.join(10)
+        return result.get("res")
+
+    return stop
+
+
 def _keys_socket(view: WebView):
     port = view.address[1]
     return connect(f"ws://127.0.0.1:{port}{KEYS_PATH}?token={view.token}", origin=f"http://127.0.0.1:{port}",
@@ -186,12 +204,7 @@ def test_old_page_stamps_stop_the_arm_while_messages_still_arrive(session):
     """The page's messages keep coming, holding a key, but stamped a second before they arrive (a link that lags):
     the watchdog judges them by the page's time and stops the arm."""
     backend, view = session
-    device = _Quittable(view)
-    device.connect()
-    result: dict = {}
-    worker = threading.Thread(target=lambda: result.update(res=run_session(
-        backend, device, EndEffectorMapping(), view, TeleopConfig(duration_s=30))), daemon=True)
-    worker.start()
+    stop = _start_session(backend, view, 30)
     try:
         with _keys_socket(view) as ws:
             t0 = time.monotonic()
@@ -215,13 +228,12 @@ def test_old_page_stamps_stop_the_arm_while_messages_still_arrive(session):
             held, _, t = view.keys.take()
             age = time.monotonic() - t
     finally:
-        device.stop.set()
-        worker.join(10)
+        res = stop()
     assert moved > 0.02, moved
     assert arrived >= 10 and held == {"down"}  # messages kept arriving, holding the key
     assert age > 0.9, age  # judged by the page's stamp, not the arrival
     assert still < 0.002, still  # and the arm stood still
-    assert result["res"].reason == "quit"
+    assert res.reason == "quit"
 
 
 def test_a_newer_page_takes_the_keys_from_an_older_one(session):
@@ -318,12 +330,7 @@ def test_a_page_of_another_origin_gets_no_connection_and_cannot_move_the_arm(ses
     port = view.address[1]
     other = http.server.ThreadingHTTPServer(("127.0.0.1", 0), _OtherSite)
     threading.Thread(target=other.serve_forever, daemon=True).start()
-    device = _Quittable(view)
-    device.connect()
-    result: dict = {}
-    worker = threading.Thread(target=lambda: result.update(res=run_session(
-        backend, device, EndEffectorMapping(), view, TeleopConfig(duration_s=120))), daemon=True)
-    worker.start()
+    stop = _start_session(backend, view, 120)
     chrome = Chromium(exe, view.url)  # the operator's page: its cookie is now in this browser
     try:
         deadline = time.monotonic() + 45
@@ -339,8 +346,7 @@ def test_a_page_of_another_origin_gets_no_connection_and_cannot_move_the_arm(ses
         ours = chrome.page.evaluate(f"{_PROBE_JS}; probe('localhost:{port}', ['/state'])")  # the same, from the view
         operator_keys_alive = time.monotonic() - view.keys.take()[2] < 0.5
     finally:
-        device.stop.set()
-        worker.join(10)
+        res = stop()
         chrome.close()
         other.shutdown()
     for path in ("/state", "/ui", KEYS_PATH, "/drop"):
@@ -349,4 +355,4 @@ def test_a_page_of_another_origin_gets_no_connection_and_cannot_move_the_arm(ses
     assert moved < 1e-3, moved
     assert ours["/state"]["opened"] is True and ours["model"].startswith("read "), ours  # the check is the origin
     assert operator_keys_alive  # the other page did not take the keys from the operator's
-    assert result["res"].reason == "quit"
+    assert res.reason == "quit"
