@@ -43,7 +43,7 @@ import functools
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 from pydantic import Field
@@ -54,10 +54,11 @@ from ula.errors import ArtifactError, ConfigError, EnvironmentSpecError
 from ula.evaluate import placements
 from ula.latent import DecoderFile
 from ula.settings import NonNegativeFloat, Positive, PositiveFloat, Seed, settings
-from ula.study.participants import Participant, population
-from ula.study.simulate import SimulatedStudy
 from ula.teleop.devices import StickConfig, apply_stick
 from ula.usability import inputs as held_inputs
+
+if TYPE_CHECKING:
+    from ula.study.participants import Participant
 
 PRACTICE_SEED = seeds.PRACTICE_PLACEMENTS
 """Placement seed of the practice resets (:mod:`ula.seeds`); practice reset i seeds its env with this + i."""
@@ -122,7 +123,12 @@ class Limits:
 
 @functools.cache
 def study_participant(name: str) -> Participant:
-    """A participant of the default simulated study's population, or ("median") each limit's median over it."""
+    """A participant of the default simulated study's population, or ("median") each limit's median over it.
+    (The study is imported here, not with this module: ``ula.config`` imports this module, and the study's stack,
+    teleoperation included, has no place in every command's start-up.)"""
+    from ula.study.participants import Participant, population
+    from ula.study.simulate import SimulatedStudy
+
     study = SimulatedStudy()
     people = population(study.design.participants, study.seed)
     if name == "median":
