@@ -131,9 +131,13 @@ def stamp(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> 
     write_json_atomic(stamp_path(path), {**_record(settings, inputs), "output": digest(path), "made_on": machine()})
 
 
-def staleness(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> list[str]:
+def staleness(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = (),
+              may_be_gone: Sequence[Path] = ()) -> list[str]:
     """Why output ``path`` cannot be reused with ``settings`` and ``inputs``: empty when it exists, its bytes are
-    those its stamp holds and the stamp matches; otherwise what differs (or that it is missing or has no stamp)."""
+    those its stamp holds and the stamp matches; otherwise what differs (or that it is missing or has no stamp).
+
+    An input of ``may_be_gone`` that no longer exists counts as the file whose hash the stamp recorded (for an
+    output judged without being remade from it: a reproduction's cell whose dataset was not kept)."""
     path = Path(path)
     if not path.exists():
         return ["not made yet"]
@@ -142,14 +146,17 @@ def staleness(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ())
         saved_settings, saved_inputs, saved_output = saved["settings"], saved["inputs"], saved.get("output")
     except (OSError, ValueError, KeyError, TypeError):
         return ["no record of the settings it was made with"]
+    if not isinstance(saved_settings, dict) or not isinstance(saved_inputs, dict):
+        return ["no record of the settings it was made with"]
     if saved_output is None:
         return ["its record (from an older ula) holds no hash of it"]
     if saved_output != digest(path):
         return ["its bytes are not the ones its record holds (damaged or changed since)"]
-    now = _record(settings, inputs)
-    reasons = changed_settings(saved_settings, now["settings"])
-    if saved_inputs != now["inputs"]:
-        names = sorted(set(saved_inputs) | set(now["inputs"]))
-        reasons.append("inputs changed (" + ", ".join(n for n in names if saved_inputs.get(n) != now["inputs"].get(n))
-                       + ")")
+    gone = {Path(p) for p in may_be_gone if not Path(p).exists()}
+    now = {Path(p).name: saved_inputs.get(Path(p).name, "unrecorded") if Path(p) in gone else digest(p)
+           for p in (*inputs, *may_be_gone)}
+    reasons = changed_settings(saved_settings, json.loads(json.dumps(settings, default=str)))
+    if saved_inputs != now:
+        names = sorted(set(saved_inputs) | set(now))
+        reasons.append("inputs changed (" + ", ".join(n for n in names if saved_inputs.get(n) != now.get(n)) + ")")
     return reasons

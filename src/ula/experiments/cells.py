@@ -310,35 +310,14 @@ def inputs(task: Task, config: ReproduceConfig, out: Path) -> tuple[list[Path], 
 def judge(path: Path, made_with: dict[str, Any], required: Sequence[Path] = (),
           may_be_gone: Sequence[Path] = ()) -> list[str]:
     """Why output ``path`` is not done: :func:`ula.provenance.staleness` with inputs ``required`` and
-    ``may_be_gone``, except that an input of ``may_be_gone`` that no longer exists counts as the file whose hash
-    the stamp recorded (it is not read: the output is judged, nothing is made from the input). A missing required
-    input makes the output not done."""
-    path = Path(path)
-    if not path.exists():
+    ``may_be_gone`` (one of which that no longer exists counts as the file its stamp recorded: it is not read,
+    the output is judged, nothing is made from the input). A missing required input makes the output not done."""
+    if not Path(path).exists():
         return ["not made yet"]
     lost = [Path(p).name for p in required if not Path(p).exists()]
     if lost:
         return [f"its input {', '.join(lost)} is gone"]
-    try:
-        saved = json.loads(provenance.stamp_path(path).read_text())
-    except (OSError, ValueError):
-        saved = None
-    if not (isinstance(saved, dict) and isinstance(saved.get("settings"), dict)
-            and isinstance(saved.get("inputs"), dict)):
-        return ["no record of the settings it was made with"]
-    gone = [Path(p) for p in may_be_gone if not Path(p).exists()]
-    every = [Path(p) for p in (*required, *may_be_gone)]
-    if not gone:
-        return provenance.staleness(path, made_with, every)
-    saved_inputs = saved["inputs"]
-    if saved.get("output") != provenance.digest(path):
-        return ["its bytes are not the ones its record holds (damaged or changed since)"]
-    now = {p.name: saved_inputs.get(p.name, "unrecorded") if p in gone else provenance.digest(p) for p in every}
-    reasons = provenance.changed_settings(saved["settings"], json.loads(json.dumps(made_with, default=str)))
-    changed = sorted(n for n in set(saved_inputs) | set(now) if saved_inputs.get(n) != now.get(n))
-    if changed:
-        reasons.append(f"inputs changed ({', '.join(changed)})")
-    return reasons
+    return provenance.staleness(path, made_with, required, may_be_gone)
 
 
 def _snapshots_changed(done_file: Path) -> list[str]:
