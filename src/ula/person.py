@@ -50,11 +50,12 @@ from pydantic import Field
 
 from ula import envs, seeds
 from ula.envs import EPISODE_STEPS, PandaTaskEnv
-from ula.errors import ArtifactError, ConfigError, EnvironmentSpecError
+from ula.errors import ArtifactError, ConfigError
 from ula.evaluate import placements
 from ula.latent import DecoderFile
 from ula.settings import NonNegativeFloat, Positive, PositiveFloat, Seed, settings
 from ula.teleop.devices import StickConfig, apply_stick
+from ula.usability import error_entries
 from ula.usability import inputs as held_inputs
 
 if TYPE_CHECKING:
@@ -460,15 +461,7 @@ class Variable:
     def of(cls, env: PandaTaskEnv) -> Variable:
         """The first ``latent_dim`` entries of the state error, ranged by the coverage edges; 1-D regions are their
         bins, 2-D has one region."""
-        start, stop = env.layout.error_slice
-        d = env.latent_dim
-        if d not in (1, 2) or stop - start < d:
-            raise EnvironmentSpecError(f"the person-like user needs a 1-D latent over a state error, or a 2-D one over "
-                                       f"two error entries; {env.task.name} has latent {d} and {stop - start} entries")
-        edges = [float(e) for e in env.coverage_edges()]
-        if len(edges) < 2 or not edges[-1] > edges[0]:
-            raise EnvironmentSpecError(f"{env.task.name}: the person-like user needs coverage edges to range its "
-                                       f"state error, got {edges}")
+        start, d, edges = error_entries(env, "the person-like user")
         return cls(slice(start, start + d), edges if d == 1 else None, edges[-1] - edges[0])
 
 

@@ -87,6 +87,22 @@ END_WORDS = {"opening": ("closes", "opens"), "scooping": ("closes", "opens"), "p
 """What moving a built-in task's variable to its low and its high end does, for the assignment's text."""
 
 
+def error_entries(env: envs.PandaTaskEnv, who: str) -> tuple[int, int, list[float]]:
+    """Where a task's variable sits: the first entry of its state error (two for a 2-D latent), as (the first
+    entry's index in the observation, the latent size, the coverage edges that range it); raises
+    :class:`EnvironmentSpecError`, naming ``who`` needs it, for a task that has no such variable."""
+    task = env.task
+    start, stop = env.layout.error_slice
+    d = task.latent_dim
+    if d not in (1, 2) or stop - start < d:
+        raise EnvironmentSpecError(f"{who} needs a 1-D latent over a state error, or a 2-D one over two error "
+                                   f"entries; {task.name} has latent {d} and {stop - start} entries")
+    edges = [float(e) for e in env.coverage_edges()]
+    if len(edges) < 2 or not edges[-1] > edges[0]:
+        raise EnvironmentSpecError(f"{task.name}: {who} needs coverage edges to range its state error, got {edges}")
+    return start, d, edges
+
+
 @dataclass(frozen=True)
 class ObjectVariable:
     """The object quantity a task's held inputs are judged on, and its range."""
@@ -119,18 +135,10 @@ class ObjectVariable:
             i = layout.names.index("tilt")
             goal = math.acos(float(np.clip(task.goals[0][0] / CUP_HEIGHT, -1.0, 1.0)))
             return cls("tilt", (i,), 0.0, math.pi, END_WORDS["pouring"], pour=math.pi / 2, goal_tilt=goal)
-        start, stop = layout.error_slice
-        d = task.latent_dim
-        if d not in (1, 2) or stop - start < d:
-            raise EnvironmentSpecError(f"held-input usability needs a 1-D latent over a state error, or a 2-D one over "
-                                       f"two error entries; {task.name} has latent {d} and {stop - start} entries")
-        edges = env.coverage_edges()
-        if len(edges) < 2 or not edges[-1] > edges[0]:
-            raise EnvironmentSpecError(f"{task.name}: held-input usability needs coverage edges to range its state "
-                                       f"error, got {list(edges)}")
+        start, d, edges = error_entries(env, "held-input usability")
         names = layout.names[start:start + d]
         words = END_WORDS.get(task.name, (f"lowers {names[0]}", f"raises {names[0]}"))
-        return cls(", ".join(names), tuple(range(start, start + d)), float(edges[0]), float(edges[-1]), words)
+        return cls(", ".join(names), tuple(range(start, start + d)), edges[0], edges[-1], words)
 
 
 def inputs(latent_dim: int, half: float = 0.5) -> np.ndarray:
