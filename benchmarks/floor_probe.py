@@ -47,6 +47,9 @@ def main() -> None:
     z = np.array([r[1] for r in rows])
     print(f"{args.env}: lowest fingertip centre {100 * z.min():.2f} cm, the box's floor {100 * floor:.2f} cm "
           f"({1000 * (floor - z.min()):.1f} mm below it) after {args.seconds:g} s of full stick down")
+    calm = next((i for i, r in enumerate(rows) if r[5]), len(rows))  # until a joint first reaches its torque limit
+    print(f"  before any joint reached its torque limit ({rows[calm - 1][0]:.2f} s): lowest "
+          f"{100 * z[:calm].min():.2f} cm ({1000 * (floor - z[:calm].min()):.1f} mm below the floor)")
     first = int(np.argmax(z < floor + 0.005))
     print("   t (s)   z (cm)   vz sent   vz made (m/s)   limits acted      joints at their torque limit")
     for t, zk, vs, vm, acted, sat in rows[first::max(1, len(rows[first:]) // 20)]:
