@@ -14,7 +14,6 @@ from ula import envs
 from ula.envs import household, robot
 from ula.envs.arm import ArmKinematics, rotation_error
 from ula.human import HumanConfig, SimulatedHuman
-from ula.teleop.safety import SafetyConfig
 
 OBS = {n: 7 + i for i, n in enumerate(household.HouseholdEnv.object_names)}
 
@@ -372,34 +371,10 @@ def press_down(env, steps: int, velocity) -> float:
     return low
 
 
-class FloorHousehold(household.HouseholdEnv):
-    hand_floor = True
-
-
-@pytest.mark.parametrize("floor", [True, False])
-def test_the_hand_floor_holds_the_fingers_at_the_teleop_floor_and_nothing_else(floor):
-    """With the hand floor the teleop box's floor is a surface only the fingers touch: pressed down at 0.3 m/s the
-    fingertip centre stops at it and slides along it, and a cube falls through it onto the table; without it (every
-    built-in scene) the fingers sink into MuJoCo's soft table."""
-    env = FloorHousehold() if floor else household.HouseholdEnv()
+def test_the_fingers_sink_into_the_soft_table():
+    """Every built-in scene has MuJoCo's soft table: pressed down at 0.3 m/s the fingertip centre goes below the
+    table top itself (docs/environments.md; what the safety envelope must keep the hand from)."""
+    env = household.HouseholdEnv()
     env.reset(seed=0)
-    low = press_down(env, 20, (0.0, -0.05, -0.3))
-    if not floor:
-        assert low < 0.0  # below the table top itself
-        return
-    box_floor = SafetyConfig().workspace_min[2]
-    start = env.ee_position()
-    assert box_floor - 0.002 < low and start[2] < box_floor + 0.01
-    press_down(env, 10, (0.0, 0.2, -0.05))
-    assert env.ee_position()[1] - start[1] > 0.1  # frictionless: it slides
-    m, d = env.model, env.data
-    floor_geom = m.geom("hand_floor").id
-    fingers = {m.geom(n).id for n in ("left_finger", "right_finger")}
-    touching = {c.geom1 if c.geom2 == floor_geom else c.geom2
-                for c in d.contact[:d.ncon] if floor_geom in (c.geom1, c.geom2)}
-    assert touching and touching <= fingers
-    set_free(env, "clutter1", (0.7, -0.3, 0.2))  # dropped through the floor's height, it lands on the table
-    for _ in range(10):
-        env.step(np.zeros(7))
-    assert env.data.xpos[m.body("clutter1").id][2] == pytest.approx(household.CLUTTER_HALF, abs=2e-3)
+    assert press_down(env, 20, (0.0, -0.05, -0.3)) < 0.0
     env.close()

@@ -26,8 +26,6 @@ CONTROL_HZ = 10
 EPISODE_STEPS = 100
 """Control steps of an episode (10 s at 10 Hz): the time limit every task is registered with."""
 
-HAND_FLOOR_BIT = 2
-"""Collision bit the hand floor and the fingers share (every other geom has contype = conaffinity = 1)."""
 OFF_TABLE_DEPTH = 0.05
 """m below the table top (z = 0) at which a loose body counts as off the table."""
 MUTABLE_MODEL_FIELDS = ("body_pos", "body_quat", "qpos0", "eq_data")
@@ -117,10 +115,6 @@ class PandaTaskEnv(gym.Env):
     episode_attrs: ClassVar[tuple[str, ...]] = ()
     """A subclass's attributes that change during an episode (subtasks done, a latch): plain data that
     :meth:`episode_state` holds beside the physics."""
-
-    hand_floor: bool = False
-    """Whether the scene has the hand floor (:meth:`load_model`): the teleop box's floor made a surface the fingers
-    rest on, so that pre-training keeps the hand where teleoperation lets it go."""
 
     def __init__(
         self,
@@ -264,28 +258,8 @@ class PandaTaskEnv(gym.Env):
         return qd, self.servo.setpoint(setpoints, q, qd, previous)
 
     def load_model(self) -> mujoco.MjModel:
-        """The scene of :attr:`scene_xml`; with :attr:`hand_floor`, plus a frictionless, invisible plane at the
-        teleop box's floor (:data:`ula.envs.robot.WORKSPACE_MIN`) less the fingertips' reach below the fingertip
-        centre, which only the fingers collide with (stiff contact; objects and the rest of the arm pass through).
-        MuJoCo's table is soft enough for the arm's torques to sink the fingers centimetres into it, and the safety
-        layer of teleoperation stops the hand at the floor: a policy pre-trained without it learns behaviours
-        no person can reach through the decoder."""
-        if not self.hand_floor:
-            return mujoco.MjModel.from_xml_path(str(self.scene_xml))
-        spec = mujoco.MjSpec.from_file(str(self.scene_xml))
-        for geom in spec.geoms:
-            if geom.name in ("left_finger", "right_finger"):
-                geom.contype |= HAND_FLOOR_BIT
-        floor = spec.worldbody.add_geom()
-        floor.name = "hand_floor"
-        floor.type = mujoco.mjtGeom.mjGEOM_PLANE
-        floor.size = [0.0, 0.0, 1.0]
-        floor.pos = [0.0, 0.0, robot.WORKSPACE_MIN[2] - robot.FINGERTIP_BELOW_EE]
-        floor.contype, floor.conaffinity = 0, HAND_FLOOR_BIT
-        floor.condim, floor.priority = 1, 1  # frictionless, and its contact parameters win
-        floor.solref, floor.solimp = [0.008, 1.0], [0.99, 0.999, 0.001, 0.5, 2.0]
-        floor.rgba, floor.group = [0.0, 0.0, 0.0, 0.0], 4
-        return spec.compile()
+        """The scene of :attr:`scene_xml`."""
+        return mujoco.MjModel.from_xml_path(str(self.scene_xml))
 
     def apply_command(self, action: np.ndarray) -> np.ndarray:
         """Guard a joint-velocity command and write it to the actuators (:meth:`commands`); returns what was

@@ -41,8 +41,7 @@ FLANGE_D = 0.107  # m along z7
 FINGERTIP_OFFSET = 0.1034  # m beyond the flange, centre between the fingertips
 
 # The box the teleop safety layer keeps the fingertip centre in (robot base frame, m; the table top is z = 0), and
-# how far the fingertips reach below that centre. Pre-training with ``hand_floor`` keeps the fingers above the
-# box's floor (``PandaTaskEnv``).
+# how far the fingertips reach below that centre.
 WORKSPACE_MIN = (0.15, -0.6, 0.03)
 WORKSPACE_MAX = (0.9, 0.6, 0.8)
 FINGERTIP_BELOW_EE = 0.005
