@@ -63,11 +63,11 @@ class SafetyConfig:
     """Lower corner of the end-effector box, m (robot base frame; the table top is z = 0)."""
     workspace_max: tuple[float, float, float] = robot.WORKSPACE_MAX
     """Upper corner of the end-effector box, m."""
-    wall_brake_s: NonNegativeFloat = 0.4
+    wall_brake_s: NonNegativeFloat = 0.3
     """Time over which the hand is brought to rest at the workspace box's wall, beyond the command period, s. The
     arm's motion lags its command (the simulated servo by kv / kp = 0.1 s); bounded over the period alone, the
-    lagging hand coasts past the wall (``benchmarks/floor_probe.py``); over four lags it approaches the wall without
-    overshoot."""
+    lagging hand coasts past the wall (``benchmarks/floor_probe.py``); over three lags it comes to rest at the
+    wall. Longer makes the last centimetres toward a wall slow."""
     watchdog_timeout_s: PositiveFloat = 0.25
     """Input older than this stops the arm, s (2.5 control periods at 10 Hz)."""
 
