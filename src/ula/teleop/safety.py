@@ -7,9 +7,8 @@ see ``ula.teleop.loop``):
 1. **Non-finite** command or state (NaN, inf): stop (all zeros).
 2. **Velocity**: each joint clipped to ``max_joint_speed`` and never above the arm's speed limit.
 3. **Workspace**: the end-effector (site "ee") must stay in an axis-aligned box (robot base frame). The part of
-   its Cartesian velocity that would leave the box within one command period plus ``wall_brake_s`` is removed
-   (damped least squares on the position Jacobian); outside the box, motion back inside is asked for, at the
-   speed that would bring the hand back within that time.
+   its Cartesian velocity that would leave the box within one command period is removed (damped least squares
+   on the position Jacobian); outside the box only motion back inside is allowed.
 4. **Acceleration**: the change from the previous command is at most ``qdd_max * accel_scale * dt`` per joint.
 5. **Position**: joints slow down linearly inside ``position_margin`` of a limit and never cross it
    (``ula.envs.robot.guard_velocity`` bounds the motion within one period by the room left).
@@ -63,11 +62,6 @@ class SafetyConfig:
     """Lower corner of the end-effector box, m (robot base frame; the table top is z = 0)."""
     workspace_max: tuple[float, float, float] = robot.WORKSPACE_MAX
     """Upper corner of the end-effector box, m."""
-    wall_brake_s: NonNegativeFloat = 0.3
-    """Time over which the hand is brought to rest at the workspace box's wall, beyond the command period, s. The
-    arm's motion lags its command (the simulated servo by kv / kp = 0.1 s); bounded over the period alone, the
-    lagging hand coasts past the wall (``benchmarks/floor_probe.py``); over three lags it comes to rest at the
-    wall. Longer makes the last centimetres toward a wall slow."""
     watchdog_timeout_s: PositiveFloat = 0.25
     """Input older than this stops the arm, s (2.5 control periods at 10 Hz)."""
 
@@ -157,10 +151,9 @@ class SafetyLayer:
         return out, tuple(acted)
 
     def _box_velocity(self, ee: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds (m/s per axis) of the hand's velocity that keep it in the box over ``dt`` plus ``wall_brake_s``;
-        on an axis where it is outside, the lower bound (or upper) asks for motion back in over that time."""
-        horizon = dt + self.config.wall_brake_s
-        return (self.box_lo - ee) / horizon, (self.box_hi - ee) / horizon
+        """Bounds (m/s per axis) of the hand's velocity that keeps it in the box over ``dt``, or from going further
+        out where it is outside (then only motion back in)."""
+        return np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0)
 
     def _off_the_walls(self, out: np.ndarray, q: np.ndarray, ee: np.ndarray, jac_pos: np.ndarray, dt: float,
                        down: np.ndarray, up: np.ndarray, acted: list[str]) -> np.ndarray:
@@ -186,10 +179,8 @@ class SafetyLayer:
         return out
 
     def _box_scale(self, v: np.ndarray, ee: np.ndarray, dt: float) -> float:
-        """Largest alpha in [0, 1] with ee + alpha v (dt + ``wall_brake_s``) inside the box, or not further
-        outside."""
+        """Largest alpha in [0, 1] with ee + alpha v dt inside the box, or not further outside."""
         alpha = 1.0
-        dt = dt + self.config.wall_brake_s
         for i in range(3):
             if v[i] > 0:
                 room = max(self.box_hi[i] - ee[i], 0.0)
