@@ -25,12 +25,12 @@ import sys
 import time
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import torch
 
 from ula import envs
 from ula.envs import robot
+from ula.envs.arm import ArmKinematics
 from ula.errors import UlaError
 from ula.latent import Decoder
 from ula.teleop.devices import StickConfig, apply_stick
@@ -108,21 +108,13 @@ def fuzz(n: int, seed: int, per_state: int = 500) -> dict[str, int]:
     for name, path in DECODERS.items():
         decoder = Decoder.load(path)
         cases += [(name, decoder), (name, saturated(decoder))]
-    models = {name: envs.make(name).unwrapped for name in DECODERS}
+    arms = {name: ArmKinematics(envs.make(name).unwrapped) for name in DECODERS}
     while counts["inputs"] < n:
         name, decoder = cases[rng.integers(len(cases))]
-        env = models[name]
-        m, d = env.model, mujoco.MjData(env.model)
-        ee_site = m.site("ee").id
-        dofs = np.array([m.joint(j).dofadr[0] for j in robot.JOINT_NAMES])
-        qadr = np.array([m.joint(j).qposadr[0] for j in robot.JOINT_NAMES])
+        kin = arms[name]
         q = joint_state(rng)
-        d.qpos[qadr] = np.nan_to_num(q)
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        mujoco.mj_jacSite(m, d, jp, jr, ee_site)
-        jac, ee = jp[:, dofs].copy(), d.site_xpos[ee_site].copy()
+        ee = kin.fk(np.nan_to_num(q))[0]
+        jac = kin.jacobian(kin.scratch)[:3]
         obs = np.concatenate([q, object_state(rng, len(decoder.layout.names) - 7)])
         layer = SafetyLayer(SafetyConfig())
         layer.prev = np.clip(rng.standard_normal(7), -layer.qd_limit, layer.qd_limit)

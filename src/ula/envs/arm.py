@@ -1,8 +1,8 @@
 """The arm's kinematics, in one place for everything that moves the hand: end-effector pose, Jacobian,
-resolved-rate control (twist -> joint velocities within the limits) and weighted IK.
+damped least squares, resolved-rate control (twist -> joint velocities within the limits) and weighted IK.
 
-Used by the demonstrators (:mod:`ula.demos`), the teleoperation backend and its end-effector baseline
-(:mod:`ula.teleop`) and the scripted drawer decoder. Every query reads the arm through the env's own model;
+Used by the demonstrators (:mod:`ula.demos`), the teleoperation backend, its safety layer and its end-effector
+baseline (:mod:`ula.teleop`) and the scripted drawer decoder. Every query reads the arm through the env's own model;
 forward and inverse kinematics run on a scratch ``MjData`` so the simulated state is never disturbed.
 """
 
@@ -42,6 +42,25 @@ def rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
     return mat.reshape(3, 3)
 
 
+def damped_least_squares(jac: np.ndarray, rhs: np.ndarray, damping_sq: float, w_inv: np.ndarray | None = None
+                         ) -> np.ndarray:
+    """The least (weighted) joint change that realises a task-space change: W^-1 J^T (J W^-1 J^T + d I)^-1 rhs.
+
+    Args:
+        jac: (m, n) Jacobian rows of the task.
+        rhs: (m,) task-space change (or (m, k) of them).
+        damping_sq: d, the squared damping (it keeps the solve finite near singularities).
+        w_inv: (n, n) inverse joint weights (None: unweighted).
+
+    Returns:
+        (n,) joint change (or (n, k)).
+    """
+    if w_inv is None:
+        return jac.T @ np.linalg.solve(jac @ jac.T + damping_sq * np.eye(len(jac)), rhs)
+    jw = jac @ w_inv
+    return w_inv @ jac.T @ np.linalg.solve(jw @ jac.T + damping_sq * np.eye(len(jac)), rhs)
+
+
 def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float, damping: float,
                             margin: float) -> np.ndarray:
     """Joint velocities that realise an end-effector twist with the damped pseudo-inverse, limits respected.
@@ -65,7 +84,7 @@ def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, d
     for _ in range(robot.N_JOINTS):
         ja = jac[:, active]
         qd = np.zeros(robot.N_JOINTS)
-        qd[active] = ja.T @ np.linalg.solve(ja @ ja.T + damping**2 * np.eye(len(ja)), twist)
+        qd[active] = damped_least_squares(ja, twist, damping**2)
         nxt = q + qd * dt
         hits = active & (((nxt > robot.Q_MAX - margin) & (qd > 0)) | ((nxt < robot.Q_MIN + margin) & (qd < 0)))
         if not hits.any():
@@ -148,9 +167,8 @@ class ArmKinematics:
                 err_r, jac = drop @ err_r, np.vstack([jac[:3], drop @ jac[3:]])
             err = scale * np.concatenate([target[0] - pos, err_r])
             jac = scale[:, None] * jac
-            jw = jac @ w_inv
-            step = w_inv @ jac.T @ np.linalg.solve(jw @ jac.T + 1e-4 * np.eye(6), err)
-            pinv = w_inv @ jac.T @ np.linalg.solve(jw @ jac.T + 1e-4 * np.eye(6), np.eye(6))
+            step = damped_least_squares(jac, err, 1e-4, w_inv)
+            pinv = damped_least_squares(jac, np.eye(6), 1e-4, w_inv)
             null = (np.eye(robot.N_JOINTS) - pinv @ jac) @ (posture_gain * (posture - q))
             q = np.clip(q + np.clip(step + null, -0.3, 0.3), robot.Q_MIN + 0.02, robot.Q_MAX - 0.02)
             if np.linalg.norm(err) < 1e-4:

@@ -38,7 +38,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field
 
-from ula.envs import robot
+from ula.envs import arm, robot
 from ula.errors import ConfigError
 from ula.settings import NonNegativeFloat, PositiveFloat, settings
 from ula.teleop.devices import InputSample
@@ -123,8 +123,7 @@ class SafetyLayer:
         v = jac_pos @ out
         v_ok = np.clip(v, *self._box_velocity(ee, dt))
         if np.abs(v - v_ok).max() > 1e-12:
-            jj = jac_pos @ jac_pos.T + 1e-4 * np.eye(3)
-            out = np.clip(out + jac_pos.T @ np.linalg.solve(jj, v_ok - v), -lim, lim)
+            out = np.clip(out + arm.damped_least_squares(jac_pos, v_ok - v, 1e-4), -lim, lim)
             acted.append("workspace")
         # Acceleration between successive commands.
         step = self.qdd_limit * dt
@@ -170,7 +169,7 @@ class SafetyLayer:
             rows = jac_pos[bad][:, free]
             target = np.where(v < lo, lo + BOX_INWARD, hi - BOX_INWARD)[bad]
             wanted = out.copy()
-            wanted[free] += rows.T @ np.linalg.solve(rows @ rows.T + 1e-12 * np.eye(len(rows)), target - v[bad])
+            wanted[free] += arm.damped_least_squares(rows, target - v[bad], 1e-12)
             allowed = robot.guard_velocity(np.clip(wanted, -down, up), q, dt, self.qd_limit, self.limits)
             free &= allowed == wanted
             out = allowed
