@@ -1,4 +1,5 @@
-"""The package's modules import each other without a cycle, deferred (in-function) imports included."""
+"""The package's modules import each other without a cycle and never upward through its layers, deferred
+(in-function) imports included."""
 
 from __future__ import annotations
 
@@ -66,3 +67,41 @@ def test_no_import_cycle():
 def test_the_search_finds_a_cycle():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+LAYERS = (
+    ("ula", "ula.errors", "ula.settings", "ula.files", "ula.seeds", "ula.provenance", "ula.processes",
+     "ula.arguments", "ula.sac_files", "ula.reward"),
+    ("ula.envs",),
+    ("ula.data", "ula.latent", "ula.checkpoint", "ula.onnx_decoder", "ula.decoders", "ula.demos",
+     "ula.lerobot_dataset", "ula.human", "ula.pretrain"),
+    ("ula.evaluate", "ula.usability", "ula.teleop"),
+    ("ula.study",),
+    ("ula.person",),
+    ("ula.config", "ula.pipeline", "ula.experiments"),
+    ("ula.cli",),
+)
+"""The package's layers, lowest first: a module may import its own layer's modules and lower ones, never a higher
+layer's (an environment never reaches for teleoperation, teleoperation never for the study)."""
+
+
+def _layer(module: str) -> int:
+    top = ".".join(module.split(".")[:2])
+    return next(i for i, layer in enumerate(LAYERS) if top in layer)
+
+
+def _upward(graph: dict[str, set[str]]) -> list[str]:
+    return sorted(f"{a} -> {b}" for a, deps in graph.items() for b in deps if _layer(b) > _layer(a))
+
+
+def test_no_import_runs_upward():
+    modules = _modules()
+    unplaced = sorted(m for m in modules if not any(".".join(m.split(".")[:2]) in layer for layer in LAYERS))
+    assert not unplaced, f"modules in no layer: {unplaced}"
+    graph = {name: _imports(file, modules) - {name} for name, file in modules.items()}
+    assert _upward(graph) == []
+
+
+def test_an_upward_import_is_found():
+    assert _upward({"ula.teleop.session": {"ula.study.design"}, "ula.study.design": {"ula.envs"}}) == [
+        "ula.teleop.session -> ula.study.design"]

@@ -266,7 +266,7 @@ def run_participant(config: StudySession, study: Path, ask: Callable[[str], str]
                 ask(f"Practice: up to {config.design.practice_s:g} s, quit when ready. Press Enter to start. ")
                 options, _ = trial_scene(scratch, task, practice_seed(config.design))
                 run = replace(session, seed=practice_seed(config.design), reset_options=options,
-                              study=StudyTag(pid, condition, 1, practice=True),
+                              study=asdict(StudyTag(pid, condition, 1, practice=True)),
                               loop=replace(session.loop, duration_s=config.design.practice_s))
                 if not _run(run, step, say, device, None):
                     outcome.stopped = where
@@ -278,7 +278,7 @@ def run_participant(config: StudySession, study: Path, ask: Callable[[str], str]
                 where = f"trial {t.order} ({condition} {t.trial})"
                 ask(f"Trial {t.trial} of {len(mine)} ({condition}). Press Enter to start. ")
                 options, goals = trial_scene(scratch, task, t.placement_seed)
-                run = replace(session, seed=t.placement_seed, reset_options=options, study=t.tag(),
+                run = replace(session, seed=t.placement_seed, reset_options=options, study=asdict(t.tag()),
                               loop=replace(session.loop, duration_s=config.design.trial_s))
                 if not _run(run, Step("trial", condition, trial_path(study, t), t), say, device, _reached(goals)):
                     outcome.stopped = where

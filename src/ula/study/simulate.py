@@ -145,7 +145,7 @@ def run_trial(study: SimulatedStudy, participant: Participant, index: int, trial
     mode = MAPPING_OF[trial.condition]
     config = SessionConfig(env=study.env, mode=mode, decoders=study.decoder_files() if mode == "latent" else (),
                            viewer="none", log_dir=None, seed=trial.placement_seed, stick=study.stick, ee=study.ee,
-                           loop=TeleopConfig(realtime=False, duration_s=study.design.trial_s), study=trial.tag())
+                           loop=TeleopConfig(realtime=False, duration_s=study.design.trial_s), study=asdict(trial.tag()))
     env = envs.make(env_id, control_hz=config.loop.control_hz,
                     max_joint_speed=config.loop.safety.max_joint_speed).unwrapped
     options, goals = trial_scene(env, task, trial.placement_seed)

@@ -18,7 +18,6 @@ from ula.decoders import bundled
 from ula.decoders import load as load_decoder
 from ula.errors import ConfigError, ViewerError
 from ula.settings import PositiveFloat, Seed, settings
-from ula.study.design import StudyTag
 from ula.teleop.backend import RobotState, SimBackend
 from ula.teleop.devices import InputDevice, StickConfig
 from ula.teleop.ee_control import EEConfig, EndEffectorMapping
@@ -74,8 +73,9 @@ class SessionConfig:
     """End-effector baseline speeds and damping."""
     franka: FrankaConfig = field(default_factory=FrankaConfig)
     """Address, watchdog and motion settings of a real arm (``robot="franka"``)."""
-    study: StudyTag | None = None
-    """Participant, condition and trial when the session is part of a user study (written to the log's header)."""
+    study: dict[str, Any] | None = None
+    """Participant, condition and trial when the session is part of a user study: the log header's ``study`` entry,
+    as the study writes it (``dataclasses.asdict`` of a ``ula.study.design.StudyTag``)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -227,4 +227,4 @@ def log_header(config: SessionConfig, env_id: str, mapping: Mapping, device: Inp
             "inner_hz": config.loop.inner_hz, "deadband": config.stick.deadband, "seed": config.seed,
             "reset_options": {k: v for k, v in config.reset_options.items()},
             "safety": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config.loop.safety).items()},
-            "study": asdict(config.study) if config.study is not None else None}
+            "study": config.study}
