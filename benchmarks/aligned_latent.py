@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from ula import envs, usability
-from ula.envs import registry
+from ula.envs import registry, robot
 from ula.evaluate import placements
 from ula.latent import Decoder, DecoderFile, _mlp
 
@@ -39,8 +39,8 @@ MIN_PROGRESS = 0.01
 class Aligner:
     """The progress model and the selection rule for one decoder."""
 
-    def __init__(self, env_name: str, base: Decoder, horizon: int, seed: int) -> None:
-        self.env_name, self.base, self.horizon = env_name, base, horizon
+    def __init__(self, env_name: str, base: Decoder, horizon: int, seed: int, fingertip: bool = False) -> None:
+        self.env_name, self.base, self.horizon, self.fingertip = env_name, base, horizon, fingertip
         self.d = base.latent_dim
         self.rng = np.random.default_rng(seed)
         self.s_mean, self.s_std = np.asarray(base.meta["s_mean"]), np.asarray(base.meta["s_std"])
@@ -55,11 +55,22 @@ class Aligner:
         self.grid = grid[np.linalg.norm(grid, axis=1) > base.deadband]
         self.model: torch.nn.Module | None = None
 
+    def features(self, states: np.ndarray) -> np.ndarray:
+        """g's state input: the normalised state, with ``fingertip`` also the fingertip centre (m, from the joints)
+        and its offset from every object position entry named *_x, *_y, *_z."""
+        x = (states - self.s_mean) / self.s_std
+        if not self.fingertip:
+            return x
+        tip = robot.fingertip_positions(states[:, :robot.N_JOINTS])
+        names = self.base.layout.names
+        near = [states[:, names.index(n)] - tip[:, "xyz".index(n[-1])] for n in names if n[-2:] in ("_x", "_y", "_z")]
+        return np.concatenate([x, tip, *(v[:, None] for v in near)], axis=1)
+
     def progress(self, states: np.ndarray) -> np.ndarray:
         """(B, K, k): predicted change of the variable (fraction of its range) for every grid latent held."""
         assert self.model is not None
         k = len(self.grid)
-        s = torch.as_tensor((states - self.s_mean) / self.s_std, dtype=torch.float32).repeat_interleave(k, 0)
+        s = torch.as_tensor(self.features(states), dtype=torch.float32).repeat_interleave(k, 0)
         x = torch.cat([s, torch.as_tensor(np.tile(self.grid, (len(states), 1)), dtype=torch.float32)], 1)
         with torch.no_grad():
             return self.model(x).numpy().reshape(len(states), k, -1)
@@ -130,8 +141,9 @@ class Aligner:
     def fit(self, s: np.ndarray, z: np.ndarray, change: np.ndarray, epochs: int) -> float:
         """Fit g on all labels so far; returns the held-out R^2 (a tenth of the labels)."""
         torch.manual_seed(0)
-        net = _mlp(s.shape[1] + self.d, (128, 128), change.shape[1])
-        x = torch.as_tensor(np.concatenate([(s - self.s_mean) / self.s_std, z], 1), dtype=torch.float32)
+        f = self.features(s)
+        net = _mlp(f.shape[1] + self.d, (128, 128), change.shape[1])
+        x = torch.as_tensor(np.concatenate([f, z], 1), dtype=torch.float32)
         y = torch.as_tensor(change, dtype=torch.float32)
         opt = torch.optim.Adam(net.parameters(), lr=1e-3)
         sched = torch.optim.lr_scheduler.StepLR(opt, max(1, epochs // 3), 0.5)
@@ -239,11 +251,12 @@ def main() -> None:
     p.add_argument("--commit", type=int, default=10)
     p.add_argument("--resets", type=int, default=100)
     p.add_argument("--oracle-resets", type=int, default=16)
+    p.add_argument("--fingertip", action="store_true", help="give g the fingertip centre and its offsets to the objects")
     p.add_argument("--json", type=Path)
     args = p.parse_args()
     torch.set_num_threads(1)
     base = Decoder.load(args.decoder)
-    aligner = Aligner(args.env, base, args.horizon, seed=0)
+    aligner = Aligner(args.env, base, args.horizon, seed=0, fingertip=args.fingertip)
     report: dict = {"args": {k: str(v) for k, v in vars(args).items()}, "decoder": measure(base, args.env, args.resets)}
     print("decoder as trained:", json.dumps(report["decoder"]), flush=True)
     labels: list[tuple[np.ndarray, ...]] = []

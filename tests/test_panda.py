@@ -64,6 +64,12 @@ def test_fingertip_site_is_beyond_the_flange_along_z7(model, qpos_adr):
         np.testing.assert_allclose(data.site("ee").xpos, t[:3, 3], atol=1e-6)
 
 
+def test_fingertip_positions_of_many_poses_are_the_sites(model, qpos_adr):
+    configs = random_configs(N_CONFIGS, seed=3)
+    sites = np.array([kinematics_at(model, qpos_adr, q).site("ee").xpos for q in configs])
+    np.testing.assert_allclose(robot.fingertip_positions(np.array(configs)), sites, atol=1e-6)
+
+
 def test_hand_is_yawed_minus_45_degrees_about_z7(model, qpos_adr):
     for q in random_configs(5, seed=2):
         data = kinematics_at(model, qpos_adr, q)

@@ -109,6 +109,24 @@ def dh_forward_kinematics(q: np.ndarray, tool_offset: float = FLANGE_D) -> np.nd
     return t @ tool
 
 
+def fingertip_positions(q: np.ndarray) -> np.ndarray:
+    """Fingertip centres (site "ee") of many arm poses at once, from the DH table: (n, 7) joint positions, rad, give
+    (n, 3) positions, m, in the base frame (:func:`dh_forward_kinematics` row by row, in one pass)."""
+    q = np.asarray(q, dtype=np.float64)
+    n = len(q)
+    t = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    for i in range(N_JOINTS):
+        ca, sa = np.cos(DH_ALPHA[i]), np.sin(DH_ALPHA[i])
+        ct, st = np.cos(q[:, i]), np.sin(q[:, i])
+        link = np.zeros((n, 4, 4))
+        link[:, 0, 0], link[:, 0, 1], link[:, 0, 3] = ct, -st, DH_A[i]
+        link[:, 1, 0], link[:, 1, 1], link[:, 1, 2], link[:, 1, 3] = st * ca, ct * ca, -sa, -DH_D[i] * sa
+        link[:, 2, 0], link[:, 2, 1], link[:, 2, 2], link[:, 2, 3] = st * sa, ct * sa, ca, DH_D[i] * ca
+        link[:, 3, 3] = 1.0
+        t = t @ link
+    return t[:, :3, 3] + t[:, :3, 2] * (FLANGE_D + FINGERTIP_OFFSET)
+
+
 def velocity_limit(max_joint_speed: float) -> np.ndarray:
     """Per-joint velocity bound of an action space capped at ``max_joint_speed`` rad/s (never above the Panda's)."""
     return np.minimum(np.full(N_JOINTS, max_joint_speed), QD_MAX)
