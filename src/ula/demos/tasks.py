@@ -344,8 +344,6 @@ class HouseholdScript(Script):
 
     SAFE_Z = 0.16  # m: the fingertips' height for moves between subtasks (above the bowl, the cubes and the bin)
     PUSH_Z = 0.02  # m: fingertips' height when pushing a cube or dragging the bowl
-    CLEAR = household.SHIFT  # m each cube is pushed (subtask a needs 0.10)
-    TILT = np.deg2rad(110.0)  # rad, past the pour's 100 deg
     MOVE = 150  # control steps a move across the table may take (a slow joystick user needs 40 cm / 0.07 m/s)
 
     def _xy(self, body: str) -> np.ndarray:
@@ -383,11 +381,11 @@ class HouseholdScript(Script):
             yield self.fixed(f"above {cube}", behind + (self.SAFE_Z - self.PUSH_Z) * UP, rot, tol=0.01, max_steps=self.MOVE)
             yield self.fixed(f"behind {cube}", behind, rot, tol=0.008)
             # The hand is aimed where the cube's centre should end up: the push stops once the cube has gone
-            # far enough, before the hand gets there (aimed at its own start + CLEAR, the hand left the cube
+            # far enough, before the hand gets there (aimed at its own start + SHIFT, the hand left the cube
             # ~2 cm short, and a hand slowing near its target, as a participant's does, short of subtask a).
-            end = np.array([start[0] + sign * self.CLEAR, start[1], self.PUSH_Z])
+            end = np.array([start[0] + sign * household.SHIFT, start[1], self.PUSH_Z])
             yield Phase(f"push {cube}", lambda end=end: (end, rot), contact=True, max_steps=60,
-                        done=lambda cube=cube, start=start: np.linalg.norm(self._xy(cube) - start) >= self.CLEAR - 0.01)
+                        done=lambda cube=cube, start=start: np.linalg.norm(self._xy(cube) - start) >= household.SHIFT - 0.01)
 
     def _pull(self, rot: np.ndarray) -> Iterator[Phase]:
         yield self._up("up before the bowl", rot)  # b
@@ -419,7 +417,7 @@ class HouseholdScript(Script):
         if not self._done("d"):
             bowl = self._site("bowl")  # where the bowl is when the pour begins, kept if the hand nudges it
             yield Phase("cup over the bowl", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
-            yield Phase("pour", lambda: pose(bowl + household.POUR_AT, self.TILT), max_steps=120,
+            yield Phase("pour", lambda: pose(bowl + household.POUR_AT, household.POUR_TO), max_steps=120,
                         done=lambda: self._done("d"))
             yield Phase("set upright", lambda: pose(bowl + 0.20 * UP, 0.0), max_steps=self.MOVE)
         bin_top = self._site("bin")  # e

@@ -31,6 +31,7 @@ POUR_RADIUS = 0.05  # m, horizontal distance of the mouth from the bowl's centre
 RESTING = 0.05  # m/s: the cup rests in the bin when slower than this
 SHIFT = 0.13  # m a cube is pushed to clear it (a needs CLEARED): by the script, the study coach, HouseholdCupEnv
 PULLED_Y = USER_EDGE_Y + PULLED - 0.04  # m: the bowl's y once pulled (b's line + 4 cm): the same three
+POUR_TO = np.deg2rad(110.0)  # rad the cup is tilted to pour (past POUR_TILT): by the script and the study coach
 POUR_AT = np.array([0.0, 0.0, 0.15])
 """m from the bowl's rim centre where the cup's mouth is held to pour: household-cup's reach term (from where the
 bowl stood at the reset), its evaluation goal, the study coach's step d, the End-Effector script. The cup is 10 cm

@@ -41,12 +41,8 @@ within :data:`ula.envs.household.GRASP_RADIUS`)."""
 OVER = 0.04
 """Horizontal distance (m) of the mouth from the bowl's centre within which the participant starts tilting (the
 pour counts within 5 cm), and of the cup from the bin's centre at which they let go (its inner half-side: 9 cm)."""
-CLEAR = household.SHIFT
-"""m a clutter cube is pushed (subtask a needs :data:`ula.envs.household.CLEARED`)."""
 HIGH = 0.15
 """m: the held cup's height for carrying (its base above the table)."""
-TILT = np.deg2rad(110.0)
-"""rad: how far the cup is tilted to pour (the pour needs :data:`ula.envs.household.POUR_TILT`)."""
 PULL_GOAL = household.PULLED_Y
 """m: the bowl's y aimed for (subtask b's line is at ``USER_EDGE_Y + PULLED``)."""
 
@@ -64,11 +60,11 @@ def grasp_space(decoders: Sequence[DecoderFile]) -> int:
 def pour_aim(s: dict[str, float]) -> Aim:
     """Step d for the object state ``s`` (:meth:`HouseholdEnv.named_state`): the cup's mouth at the pour point
     (:data:`ula.envs.household.POUR_AT`, over the bowl's rim), then, once within :data:`OVER` of it horizontally,
-    the same with the cup tilted to :data:`TILT`."""
+    the same with the cup tilted to :data:`ula.envs.household.POUR_TO`."""
     mouth = ("mouth_dx", "mouth_dy", "mouth_dz")
     if np.hypot(s["mouth_dx"], s["mouth_dy"]) > OVER:
         return Aim(household.POUR_AT.copy(), Objective(mouth, reach_weight=0.0), CARRY, label="over bowl")
-    return Aim(np.array([*household.POUR_AT, TILT]), Objective((*mouth, "tilt"), reach_weight=0.0), CARRY,
+    return Aim(np.array([*household.POUR_AT, household.POUR_TO]), Objective((*mouth, "tilt"), reach_weight=0.0), CARRY,
                label="pour")
 
 
@@ -96,7 +92,7 @@ class HouseholdCoach:
             for cube, start in env.clutter_starts.items():
                 if moved[cube] < household.CLEARED + 0.01:
                     away = env.away_from_bowl(start[0], s["bowl_x"])
-                    return Aim(start + np.array([away * CLEAR, 0.0]),
+                    return Aim(start + np.array([away * household.SHIFT, 0.0]),
                                Objective((f"{cube}_x", f"{cube}_y"), site=cube), FIRST, label=f"a {cube}")
             return Aim(None, label="a")
         if now == "b":
