@@ -33,7 +33,7 @@ from ula.teleop.devices import ScriptedDevice
 from ula.teleop.loop import SessionResult, TeleopConfig, run_session
 from ula.teleop.mappings import LatentMapping
 from ula.teleop.safety import SafetyLayer
-from ula.teleop.scripted import drawer_decoder, hooked_reset
+from ula.demos.drawer import drawer_decoder, hooked_reset
 from ula.teleop.viewers import Viewer
 
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",

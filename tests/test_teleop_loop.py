@@ -22,7 +22,7 @@ from ula.teleop.ee_control import EndEffectorMapping
 from ula.teleop.gamepad import GamepadConfig, GamepadDevice, KeyboardDevice
 from ula.teleop.loop import TeleopConfig, run_session
 from ula.teleop.mappings import LatentMapping
-from ula.teleop.scripted import drawer_decoder, hooked_reset
+from ula.demos.drawer import drawer_decoder, hooked_reset
 from ula.teleop.session_log import SessionLog, read_log
 from ula.teleop.virtual_joystick import VirtualGamepad
 
