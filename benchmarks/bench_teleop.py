@@ -27,13 +27,13 @@ import numpy as np
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 from ula import envs
+from ula.demos.drawer import drawer_decoder, hooked_reset
 from ula.latent import Decoder
 from ula.teleop.backend import SimBackend
 from ula.teleop.devices import ScriptedDevice
 from ula.teleop.loop import SessionResult, TeleopConfig, run_session
 from ula.teleop.mappings import LatentMapping
 from ula.teleop.safety import SafetyLayer
-from ula.demos.drawer import drawer_decoder, hooked_reset
 from ula.teleop.viewers import Viewer
 
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",

@@ -14,6 +14,7 @@ import pytest
 from ula import envs
 from ula.cli import main
 from ula.decoders import bundled
+from ula.demos.drawer import drawer_decoder, hooked_reset
 from ula.envs import robot
 from ula.latent import Decoder
 from ula.teleop.backend import SimBackend
@@ -22,7 +23,6 @@ from ula.teleop.ee_control import EndEffectorMapping
 from ula.teleop.gamepad import GamepadConfig, GamepadDevice, KeyboardDevice
 from ula.teleop.loop import TeleopConfig, run_session
 from ula.teleop.mappings import LatentMapping
-from ula.demos.drawer import drawer_decoder, hooked_reset
 from ula.teleop.session_log import SessionLog, read_log
 from ula.teleop.virtual_joystick import VirtualGamepad
 
