@@ -70,6 +70,19 @@ def test_fingertip_positions_of_many_poses_are_the_sites(model, qpos_adr):
     np.testing.assert_allclose(robot.fingertip_positions(np.array(configs)), sites, atol=1e-6)
 
 
+def test_fingertip_jacobians_of_many_poses_are_mujocos(model, qpos_adr):
+    configs = random_configs(N_CONFIGS, seed=4)
+    dofs = [model.joint(n).dofadr[0] for n in robot.JOINT_NAMES]
+    site = model.site("ee").id
+    _, jacs = robot.fingertip_kinematics(np.array(configs))
+    for q, jac in zip(configs, jacs, strict=True):
+        data = kinematics_at(model, qpos_adr, q)
+        mujoco.mj_comPos(model, data)
+        jp = np.zeros((3, model.nv))
+        mujoco.mj_jacSite(model, data, jp, None, site)
+        np.testing.assert_allclose(jac, jp[:, dofs], atol=1e-6)
+
+
 def test_hand_is_yawed_minus_45_degrees_about_z7(model, qpos_adr):
     for q in random_configs(5, seed=2):
         data = kinematics_at(model, qpos_adr, q)

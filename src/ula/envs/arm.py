@@ -1,5 +1,5 @@
 """The arm's kinematics, in one place for everything that moves the hand: end-effector pose, Jacobian,
-damped least squares, resolved-rate control (twist -> joint velocities within the limits) and weighted IK.
+resolved-rate control (twist -> joint velocities within the limits) and weighted IK.
 
 Used by the demonstrators (:mod:`ula.demos`), the teleoperation backend, its safety layer and its end-effector
 baseline (:mod:`ula.teleop`) and the scripted drawer decoder. Every query reads the arm through the env's own model;
@@ -13,6 +13,7 @@ import numpy as np
 
 from ula.envs import robot
 from ula.envs.base import PandaTaskEnv
+from ula.envs.robot import damped_least_squares
 
 Pose = tuple[np.ndarray, np.ndarray]
 """(position (3,) m, rotation (3, 3)) of the end-effector site "ee" in the world frame."""
@@ -40,25 +41,6 @@ def rot_axis(axis: np.ndarray, angle: float) -> np.ndarray:
     mat = np.zeros(9)
     mujoco.mju_quat2Mat(mat, quat)
     return mat.reshape(3, 3)
-
-
-def damped_least_squares(jac: np.ndarray, rhs: np.ndarray, damping_sq: float, w_inv: np.ndarray | None = None
-                         ) -> np.ndarray:
-    """The least (weighted) joint change that realises a task-space change: W^-1 J^T (J W^-1 J^T + d I)^-1 rhs.
-
-    Args:
-        jac: (m, n) Jacobian rows of the task.
-        rhs: (m,) task-space change (or (m, k) of them).
-        damping_sq: d, the squared damping (it keeps the solve finite near singularities).
-        w_inv: (n, n) inverse joint weights (None: unweighted).
-
-    Returns:
-        (n,) joint change (or (n, k)).
-    """
-    if w_inv is None:
-        return jac.T @ np.linalg.solve(jac @ jac.T + damping_sq * np.eye(len(jac)), rhs)
-    jw = jac @ w_inv
-    return w_inv @ jac.T @ np.linalg.solve(jw @ jac.T + damping_sq * np.eye(len(jac)), rhs)
 
 
 def twist_to_joint_velocity(jac: np.ndarray, twist: np.ndarray, q: np.ndarray, dt: float, damping: float,

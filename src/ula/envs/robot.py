@@ -109,12 +109,20 @@ def dh_forward_kinematics(q: np.ndarray, tool_offset: float = FLANGE_D) -> np.nd
     return t @ tool
 
 
-def fingertip_positions(q: np.ndarray) -> np.ndarray:
-    """Fingertip centres (site "ee") of many arm poses at once, from the DH table: (n, 7) joint positions, rad, give
-    (n, 3) positions, m, in the base frame (:func:`dh_forward_kinematics` row by row, in one pass)."""
+def fingertip_kinematics(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fingertip centres (site "ee") and their position Jacobians for many arm poses at once, from the DH table.
+
+    Args:
+        q: (n, 7) joint positions, rad.
+
+    Returns:
+        (n, 3) positions, m, and (n, 3, 7) Jacobians, m/rad, in the base frame (:func:`dh_forward_kinematics` row
+        by row, in one pass; joint i turns about the z axis of its modified-DH frame).
+    """
     q = np.asarray(q, dtype=np.float64)
     n = len(q)
     t = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    axes, origins = np.empty((n, N_JOINTS, 3)), np.empty((n, N_JOINTS, 3))
     for i in range(N_JOINTS):
         ca, sa = np.cos(DH_ALPHA[i]), np.sin(DH_ALPHA[i])
         ct, st = np.cos(q[:, i]), np.sin(q[:, i])
@@ -124,7 +132,34 @@ def fingertip_positions(q: np.ndarray) -> np.ndarray:
         link[:, 2, 0], link[:, 2, 1], link[:, 2, 2], link[:, 2, 3] = st * sa, ct * sa, ca, DH_D[i] * ca
         link[:, 3, 3] = 1.0
         t = t @ link
-    return t[:, :3, 3] + t[:, :3, 2] * (FLANGE_D + FINGERTIP_OFFSET)
+        axes[:, i], origins[:, i] = t[:, :3, 2], t[:, :3, 3]
+    tip = t[:, :3, 3] + t[:, :3, 2] * (FLANGE_D + FINGERTIP_OFFSET)
+    jac = np.cross(axes, tip[:, None, :] - origins).transpose(0, 2, 1)
+    return tip, jac
+
+
+def fingertip_positions(q: np.ndarray) -> np.ndarray:
+    """Fingertip centres (n, 3), m, of (n, 7) joint positions (:func:`fingertip_kinematics`)."""
+    return fingertip_kinematics(q)[0]
+
+
+def damped_least_squares(jac: np.ndarray, rhs: np.ndarray, damping_sq: float, w_inv: np.ndarray | None = None
+                         ) -> np.ndarray:
+    """The least (weighted) joint change that realises a task-space change: W^-1 J^T (J W^-1 J^T + d I)^-1 rhs.
+
+    Args:
+        jac: (m, n) Jacobian rows of the task.
+        rhs: (m,) task-space change (or (m, k) of them).
+        damping_sq: d, the squared damping (it keeps the solve finite near singularities).
+        w_inv: (n, n) inverse joint weights (None: unweighted).
+
+    Returns:
+        (n,) joint change (or (n, k)).
+    """
+    if w_inv is None:
+        return jac.T @ np.linalg.solve(jac @ jac.T + damping_sq * np.eye(len(jac)), rhs)
+    jw = jac @ w_inv
+    return w_inv @ jac.T @ np.linalg.solve(jw @ jac.T + damping_sq * np.eye(len(jac)), rhs)
 
 
 def velocity_limit(max_joint_speed: float) -> np.ndarray:

@@ -1,0 +1,188 @@
+"""The safety envelope: the limits a joint-velocity command passes before it reaches an arm, for many commands at once.
+
+One configuration (:class:`EnvelopeConfig`) and one implementation (:class:`Envelope`) serve every stage that
+moves an arm: teleoperation's safety layer (``ula.teleop.safety``, one command at a time, with the backend's
+measured hand position and Jacobian) and a task env's own step with ``envelope`` on (pre-training, rollouts,
+demonstrations, evaluation and the simulated human's look-ahead, the hand and Jacobian from the DH table,
+:func:`ula.envs.robot.fingertip_kinematics`). The limits, applied in this order to each row:
+
+1. **Non-finite** command, state or Jacobian (NaN, inf): stop (all zeros).
+2. **Velocity**: each joint clipped to ``max_joint_speed`` and never above the arm's speed limit.
+3. **Workspace**: the fingertip centre must stay in an axis-aligned box (robot base frame). The part of its
+   Cartesian velocity that would leave the box within one command period is removed (damped least squares on the
+   position Jacobian, :func:`ula.envs.robot.damped_least_squares`); outside the box only motion back inside is
+   allowed.
+4. **Acceleration**: the change from the previous command is at most ``qdd_max * accel_scale * dt`` per joint.
+5. **Position**: joints slow down linearly inside ``position_margin`` of a limit and never cross it
+   (:func:`ula.envs.robot.guard_velocities` bounds the motion within one period by the room left).
+6. **Workspace, last word**: steps 4-5 act per joint and may bend the direction back out of the box. What of
+   the predicted Cartesian velocity leaves it (or goes further out) is removed exactly: the least joint change
+   that sets those axes' velocities to what the box allows (a hair inward, :data:`BOX_INWARD`), within the speed
+   and position limits. Anything still outward after that is scaled away with the whole command. (A uniform
+   scaling alone stops the arm outright on the box's wall: at the floor, a push along the table with the
+   slightest downward part would give no motion at all.)
+
+Where limits conflict, position and workspace win over acceleration: braking harder is safer than hitting a limit.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from pydantic import Field
+
+from ula.envs import robot
+from ula.errors import ConfigError
+from ula.settings import NonNegativeFloat, PositiveFloat, settings
+
+BOX_INWARD = 1e-8
+"""m/s toward the inside of the workspace box that step 6 aims the velocity of an offending axis at, rather than
+exactly at its wall (1 nm per 0.1 s), so that rounding cannot leave it pointing out."""
+
+LIMITS = ("nonfinite", "velocity", "workspace", "acceleration", "position")
+"""The limits' names, in the order of the columns :meth:`Envelope.filter` reports."""
+
+
+@settings
+class EnvelopeConfig:
+    """The envelope's limits (Panda figures from ``ula.envs.robot``)."""
+
+    max_joint_speed: PositiveFloat = 1.0
+    """Per-joint speed cap, rad/s (each joint also stays under its ``QD_MAX``)."""
+    accel_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    """Fraction of the arm's acceleration limits (rad/s^2; the Panda's ``QDD_MAX``) allowed between commands."""
+    position_margin: NonNegativeFloat = 0.05
+    """Distance to a joint limit inside which motion toward the limit slows down linearly, rad."""
+    workspace_min: tuple[float, float, float] = robot.WORKSPACE_MIN
+    """Lower corner of the fingertip centre's box, m (robot base frame; the table top is z = 0)."""
+    workspace_max: tuple[float, float, float] = robot.WORKSPACE_MAX
+    """Upper corner of the fingertip centre's box, m."""
+
+    def __post_init__(self) -> None:
+        if not np.all(np.less(self.workspace_min, self.workspace_max)):
+            raise ConfigError(f"safety workspace box is empty: {self.workspace_min} .. {self.workspace_max}")
+
+
+class Envelope:
+    """The limits of one configuration and one arm, applied to (n, 7) commands at once (stateless: the previous
+    commands, which the acceleration limit is measured from, are an argument).
+
+    Args:
+        config: the limits.
+        limits: the arm's joint limits (the Panda's by default; a real arm's backend may name the tightest of
+            several, ``ula.envs.robot.tightest``).
+    """
+
+    def __init__(self, config: EnvelopeConfig | None = None, limits: robot.JointLimits = robot.PANDA) -> None:
+        self.config = config or EnvelopeConfig()
+        self.limits = limits
+        self.qd_limit = np.minimum(np.full(robot.N_JOINTS, self.config.max_joint_speed), limits.qd_max)
+        self.qdd_limit = limits.qdd_max * self.config.accel_scale
+        self.box_lo = np.asarray(self.config.workspace_min, dtype=np.float64)
+        self.box_hi = np.asarray(self.config.workspace_max, dtype=np.float64)
+
+    def filter(self, qd: np.ndarray, q: np.ndarray, prev: np.ndarray, dt: float, ee: np.ndarray | None = None,
+               jac: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Make n commands safe.
+
+        Args:
+            qd: (n, 7) commanded joint velocities, rad/s (any other shape: every row a stop).
+            q: (n, 7) measured joint positions, rad.
+            prev: (n, 7) each row's previous command, rad/s (zeros after a stop).
+            dt: time until the next command, s.
+            ee: (n, 3) fingertip centres, m (None: from ``q`` by the DH table).
+            jac: (n, 3, 7) their position Jacobians, m/rad (None: from ``q`` by the DH table).
+
+        Returns:
+            (n, 7) joint velocities to send, rad/s, and (n, 5) whether each of :data:`LIMITS` changed each row.
+        """
+        q = np.asarray(q, dtype=np.float64)
+        n = len(q)
+        acted = np.zeros((n, len(LIMITS)), dtype=bool)
+        qd = np.asarray(qd, dtype=np.float64)
+        if qd.shape != (n, robot.N_JOINTS) or q.shape != (n, robot.N_JOINTS) or not (np.isfinite(dt) and dt > 0):
+            acted[:, 0] = True
+            return np.zeros((n, robot.N_JOINTS)), acted
+        if ee is None or jac is None:
+            ee, jac = robot.fingertip_kinematics(np.nan_to_num(q))
+        ee, jac = np.asarray(ee, dtype=np.float64), np.asarray(jac, dtype=np.float64)
+        prev = np.asarray(prev, dtype=np.float64)
+        finite = (np.isfinite(qd).all(1) & np.isfinite(q).all(1) & np.isfinite(ee).all(1)
+                  & np.isfinite(jac).all((1, 2)) & np.isfinite(prev).all(1))
+        acted[:, 0] = ~finite
+        if not finite.all():  # computed on zeros (no invalid-value warnings), stopped at the end
+            qd, q, prev = (np.where(finite[:, None], x, 0.0) for x in (qd, q, prev))
+            ee = np.where(finite[:, None], ee, self.box_lo + (self.box_hi - self.box_lo) / 2)
+            jac = np.where(finite[:, None, None], jac, 0.0)
+        lim = self.qd_limit
+        out = np.clip(qd, -lim, lim)
+        acted[:, 1] = np.any(out != qd, axis=1)
+        # 3. Workspace: remove the Cartesian velocity that would leave the box within dt.
+        lo, hi = self._box_velocity(ee, dt)
+        v = np.einsum("nij,nj->ni", jac, out)
+        v_ok = np.clip(v, lo, hi)
+        fix = np.abs(v - v_ok).max(axis=1) > 1e-12
+        if fix.any():
+            j = jac[fix]
+            step = np.linalg.solve(j @ j.transpose(0, 2, 1) + 1e-4 * np.eye(3), (v_ok - v)[fix][..., None])
+            out[fix] = np.clip(out[fix] + (j.transpose(0, 2, 1) @ step)[..., 0], -lim, lim)
+            acted[fix, 2] = True
+        # 4. Acceleration between successive commands.
+        room = self.qdd_limit * dt
+        ramped = np.clip(out, prev - room, prev + room)
+        acted[:, 3] = np.any(ramped != out, axis=1)
+        out = ramped
+        # 5. Position: slow down inside the margin, never cross the limit.
+        m = self.config.position_margin
+        up = lim * np.clip((self.limits.q_max - q) / m, 0.0, 1.0) if m > 0 else np.broadcast_to(lim, q.shape)
+        down = lim * np.clip((q - self.limits.q_min) / m, 0.0, 1.0) if m > 0 else np.broadcast_to(lim, q.shape)
+        guarded = robot.guard_velocities(np.clip(out, -down, up), q, dt, lim, self.limits)
+        acted[:, 4] = np.any(guarded != out, axis=1)
+        out = guarded
+        # 6. Last word: remove what steps 4-5 bent out of the box, then scale away any remainder.
+        v = np.einsum("nij,nj->ni", jac, out)
+        for i in np.flatnonzero(np.any((v < lo) | (v > hi), axis=1)):
+            out[i] = self._off_the_walls(out[i], q[i], jac[i], lo[i], hi[i], dt, down[i], up[i])
+            acted[i, 2] = True
+        alpha = self._box_scale(np.einsum("nij,nj->ni", jac, out), ee, dt)
+        scaled = alpha < 1.0
+        out[scaled] *= alpha[scaled, None]
+        acted[scaled, 2] = True
+        out[~finite] = 0.0
+        return out, acted
+
+    def _box_velocity(self, ee: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (m/s per axis) of the hand's velocity that keeps it in the box over ``dt``, or from going further
+        out where it is outside (then only motion back in)."""
+        return np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0)
+
+    def _off_the_walls(self, out: np.ndarray, q: np.ndarray, jac: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                       dt: float, down: np.ndarray, up: np.ndarray) -> np.ndarray:
+        """Step 6's removal for one row: the least change of the joints still free that sets each offending axis's
+        velocity a hair inside what the box allows; a joint that the speed or position limits then hold back is
+        left out of the next try (three at most)."""
+        free = np.ones(robot.N_JOINTS, dtype=bool)
+        for _ in range(3):
+            v = jac @ out
+            bad = (v < lo) | (v > hi)
+            if not bad.any() or not free.any():
+                break
+            target = np.where(v < lo, lo + BOX_INWARD, hi - BOX_INWARD)[bad]
+            wanted = out.copy()
+            wanted[free] += robot.damped_least_squares(jac[bad][:, free], target - v[bad], 1e-12)
+            allowed = robot.guard_velocity(np.clip(wanted, -down, up), q, dt, self.qd_limit, self.limits)
+            free &= allowed == wanted
+            out = allowed
+        return out
+
+    def _box_scale(self, v: np.ndarray, ee: np.ndarray, dt: float) -> np.ndarray:
+        """Per row, the largest alpha in [0, 1] with ee + alpha v dt inside the box, or not further outside."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(v > 0, np.maximum(self.box_hi - ee, 0.0) / (v * dt), np.inf)
+            down = np.where(v < 0, np.maximum(ee - self.box_lo, 0.0) / (-v * dt), np.inf)
+        return np.maximum(0.0, np.minimum(1.0, np.minimum(up, down).min(axis=1)))
+
+    def in_box(self, ee: np.ndarray) -> bool:
+        """Whether a fingertip centre (m) is inside the workspace box."""
+        return bool(np.all(ee >= self.box_lo) and np.all(ee <= self.box_hi))
