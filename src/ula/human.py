@@ -240,7 +240,7 @@ class SimulatedHuman:
         self._pool = rollout.Rollout(nthread=config.threads)
         self._scratch = [mujoco.MjData(env.model) for _ in range(config.threads)]
         self._probe = mujoco.MjData(env.model)
-        self._state_q, self._state_act = env.physics_state_indices()
+        self._state_q, self._state_act, self._state_qd = env.physics_state_indices()
         self.objective: Objective | None = None
         self.aim(Objective())
 
@@ -319,7 +319,8 @@ class SimulatedHuman:
         for h in range(plans.shape[1]):
             actions = self.decoder(plans[:, h], obs)
             ctrl[:, env.arm_ctrl], states[:, self._state_act] = env.commands(
-                actions, states[:, self._state_q], states[:, self._state_act], ctrl[:, env.arm_ctrl])
+                actions, states[:, self._state_q], states[:, self._state_act], ctrl[:, env.arm_ctrl],
+                states[:, self._state_qd])
             control = np.concatenate([np.repeat(ctrl[:, None, :], env.n_substeps, axis=1), eq_active], axis=2)
             traj, _ = self._pool.rollout(env.model, self._scratch, states, control, nstep=env.n_substeps,
                                          control_spec=CONTROL_SPEC)
@@ -391,7 +392,8 @@ class SimulatedHuman:
             last = h == steps - 1
             actions = self.decoder(plans[:, h], obs)
             ctrl[:, env.arm_ctrl], states[:, self._state_act] = env.commands(
-                actions, states[:, self._state_q], states[:, self._state_act], ctrl[:, env.arm_ctrl])
+                actions, states[:, self._state_q], states[:, self._state_act], ctrl[:, env.arm_ctrl],
+                states[:, self._state_qd])
             run = list(range(n))
             after, seen = np.empty_like(states), np.empty_like(obs)
             ran = [steps_[h] for steps_ in earlier if len(steps_) > h]

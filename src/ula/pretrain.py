@@ -91,6 +91,10 @@ class PretrainConfig:
     torch_threads: Positive = 1
     """Torch intra-op threads. Networks this small train fastest on one thread, and far slower when threads
     contend with other processes (docs/results/summary.md, "Benchmarks")."""
+    envelope: bool = False
+    """Step the task envs inside the safety envelope (``ula.envs.envelope``: teleoperation's speed, acceleration,
+    workspace and position limits), so that the policy explores only where a person's commands can take the arm.
+    Off until every result is made again under it."""
     seed_dataset: str | None = None
     """Path of a demonstration dataset (HDF5 from ``ula demos``) whose transitions fill SAC's replay buffer
     before training ("Ours + Teleop"), scored by the intrinsic reward in order; None: no seeding."""
@@ -129,7 +133,7 @@ class IntrinsicRewardWrapper(gym.Wrapper):
 
 def make_training_env(config: PretrainConfig, reward_fn: IntrinsicReward | None = None) -> IntrinsicRewardWrapper:
     """The task env, in its time limit, with the intrinsic reward (``reward_fn``: a shared one)."""
-    return IntrinsicRewardWrapper(envs.make(config.env), config.reward, reward_fn)
+    return IntrinsicRewardWrapper(envs.make(config.env, envelope=config.envelope), config.reward, reward_fn)
 
 
 def make_training_vec_env(config: PretrainConfig):

@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from ula.envs import robot
+from ula.envs.envelope import Envelope, EnvelopeConfig
 from ula.envs.registry import MAX_JOINT_SPEED, TaskInfo
 from ula.errors import RenderError
 
@@ -123,18 +124,24 @@ class PandaTaskEnv(gym.Env):
         home_noise: float = 0.05,
         gripper: str = "closed",
         render_mode: str | None = None,
+        envelope: bool = False,
     ) -> None:
         self.model = self.load_model()
         self.data = mujoco.MjData(self.model)
         self.control_dt = 1.0 / control_hz
         self.n_substeps = max(1, round(self.control_dt / self.model.opt.timestep))
         self.qd_limit = robot.velocity_limit(max_joint_speed)
+        self.envelope = Envelope(EnvelopeConfig(max_joint_speed=max_joint_speed)) if envelope else None
+        """With ``envelope``, the safety envelope every command this env steps passes (:mod:`ula.envs.envelope`:
+        teleoperation's limits, the workspace box included); otherwise the command guard alone (speed and joint
+        range, :func:`ula.envs.robot.guard_velocities`)."""
         self.home_noise = home_noise
         self.gripper_open = gripper == "open"
         self.render_mode = render_mode
         self._renderer: mujoco.Renderer | None = None
         self._arm_qpos = np.array([self.model.joint(n).qposadr[0] for n in robot.JOINT_NAMES])
         self._arm_act = np.array([self.model.actuator(n).actadr[0] for n in robot.JOINT_NAMES])
+        self._arm_dof = np.array([self.model.joint(n).dofadr[0] for n in robot.JOINT_NAMES])
         self.arm_ctrl = np.array([self.model.actuator(n).id for n in robot.JOINT_NAMES])
         self.servo = robot.Servo.of(self.model, self.arm_ctrl)
         """The arm's joint servos (their set-point rules, :class:`ula.envs.robot.Servo`)."""
@@ -241,32 +248,40 @@ class PandaTaskEnv(gym.Env):
 
     # ----- helpers -----
     def guard(self, action: np.ndarray) -> np.ndarray:
-        """The joint-velocity command (rad/s) that would be sent for ``action`` in the current state."""
-        return robot.guard_velocity(action, self.joint_positions(), self.control_dt, self.qd_limit)
+        """The joint-velocity command (rad/s) that would be sent for ``action`` in the current state
+        (:meth:`commands`)."""
+        d = self.data
+        return self.commands([action], self.joint_positions()[None], d.act[self._arm_act][None],
+                             d.ctrl[self.arm_ctrl][None], d.qvel[self._arm_dof][None])[0][0]
 
-    def commands(self, actions: Any, q: np.ndarray, setpoints: np.ndarray, previous: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """What a command does to the arm, for a batch of n arm states: the guarded joint velocities (n, 7) and
-        the servo set-points (n, 7) to step from, given each state's joint positions, set-points and previous
-        command (:meth:`apply_command` for one state; the simulated human's look-ahead for many copies).
+    def commands(self, actions: Any, q: np.ndarray, setpoints: np.ndarray, previous: np.ndarray,
+                 moving: np.ndarray | None = None, safe: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """What a command does to the arm, for a batch of n arm states: the joint velocities sent (n, 7) and the
+        servo set-points (n, 7) to step from, given each state's joint positions, set-points, previous command and
+        joint velocities (:meth:`apply_command` for one state; the simulated human's look-ahead for many copies).
 
-        The servo set-point follows :meth:`ula.envs.robot.Servo.setpoint`: no wind-up against contacts, and a
-        command turning zero stops the arm where it is.
+        The commands pass :attr:`envelope` (without one, or with ``safe``: a command that already passed an
+        envelope, as teleoperation's safety layer sends, the joint guard alone). The servo set-point follows
+        :meth:`ula.envs.robot.Servo.setpoint`: no wind-up against contacts, and a command turning zero stops the
+        arm where it is.
         """
-        qd = robot.guard_velocities(np.asarray(actions, dtype=np.float64).reshape(len(q), -1), q, self.control_dt,
-                                    self.qd_limit)
+        actions = np.asarray(actions, dtype=np.float64).reshape(len(q), -1)
+        if self.envelope is not None and not safe:
+            qd = self.envelope.filter(actions, q, previous, self.control_dt, moving=moving)[0]
+        else:
+            qd = robot.guard_velocities(actions, q, self.control_dt, self.qd_limit)
         return qd, self.servo.setpoint(setpoints, q, qd, previous)
 
     def load_model(self) -> mujoco.MjModel:
         """The scene of :attr:`scene_xml`."""
         return mujoco.MjModel.from_xml_path(str(self.scene_xml))
 
-    def apply_command(self, action: np.ndarray) -> np.ndarray:
-        """Guard a joint-velocity command and write it to the actuators (:meth:`commands`); returns what was
-        sent (rad/s)."""
+    def apply_command(self, action: np.ndarray, safe: bool = False) -> np.ndarray:
+        """Make a joint-velocity command safe and write it to the actuators (:meth:`commands`, ``safe`` there too);
+        returns what was sent (rad/s)."""
         d = self.data
         qd, setpoint = self.commands([action], self.joint_positions()[None], d.act[self._arm_act][None],
-                                     d.ctrl[self.arm_ctrl][None])
+                                     d.ctrl[self.arm_ctrl][None], d.qvel[self._arm_dof][None], safe)
         qd = qd[0]
         d.act[self._arm_act] = setpoint[0]
         d.ctrl[self.arm_ctrl] = qd
@@ -315,10 +330,12 @@ class PandaTaskEnv(gym.Env):
         mujoco.mj_getState(self.model, self.data, state, spec)
         return state
 
-    def physics_state_indices(self) -> tuple[np.ndarray, np.ndarray]:
-        """Where the arm's 7 joint positions and its 7 servo set-points sit in a :meth:`physics_state` vector
-        (time, qpos, qvel, act, ...), for code that steps copies of the state without an env."""
-        return 1 + self._arm_qpos, 1 + self.model.nq + self.model.nv + self._arm_act
+    def physics_state_indices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the arm's 7 joint positions, its 7 servo set-points and its 7 joint velocities sit in a
+        :meth:`physics_state` vector (time, qpos, qvel, act, ...), for code that steps copies of the state without
+        an env."""
+        return (1 + self._arm_qpos, 1 + self.model.nq + self.model.nv + self._arm_act,
+                1 + self.model.nq + self._arm_dof)
 
     def episode_state(self) -> dict[str, Any]:
         """The episode in progress as plain data (arrays, numbers, strings, dicts), for a checkpoint to hold

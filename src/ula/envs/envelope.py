@@ -9,9 +9,10 @@ demonstrations, evaluation and the simulated human's look-ahead, the hand and Ja
 1. **Non-finite** command, state or Jacobian (NaN, inf): stop (all zeros).
 2. **Velocity**: each joint clipped to ``max_joint_speed`` and never above the arm's speed limit.
 3. **Workspace**: the fingertip centre must stay in an axis-aligned box (robot base frame). The part of its
-   Cartesian velocity that would leave the box within one command period is removed (damped least squares on the
+   Cartesian velocity that would take it out of the box within one command period is removed (damped least squares on the
    position Jacobian, :func:`ula.envs.robot.damped_least_squares`); outside the box only motion back inside is
-   allowed.
+   allowed. Given the joints' velocities, "the hand" is where it will coast to under them (``servo_lag_s``): the
+   stopping point stays in the box, not only the hand.
 4. **Acceleration**: the change from the previous command is at most ``qdd_max * accel_scale * dt`` per joint.
 5. **Position**: joints slow down linearly inside ``position_margin`` of a limit and never cross it
    (:func:`ula.envs.robot.guard_velocities` bounds the motion within one period by the room left).
@@ -44,6 +45,26 @@ LIMITS = ("nonfinite", "velocity", "workspace", "acceleration", "position")
 """The limits' names, in the order of the columns :meth:`Envelope.filter` reports."""
 
 
+def _apply(jac: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """(n, 3) hand velocities J qd of (n, 3, 7) Jacobians and (n, 7) joint velocities, summed along each row's own
+    last axis: a row's bits do not depend on the batch (a batched product's kernel may), so the look-ahead's rows
+    are the env's."""
+    return (jac * qd[:, None, :]).sum(axis=-1)
+
+
+def _least_change(jac: np.ndarray, dv: np.ndarray, damping_sq: float) -> np.ndarray:
+    """Per row, J^T (J J^T + d I)^-1 dv for (n, 3, 7) Jacobians and (n, 3) velocity changes (damped least squares,
+    :func:`ula.envs.robot.damped_least_squares`), with the 3 x 3 solve written out (Cramer's rule) so that each row
+    is the same in any batch."""
+    m = (jac[:, :, None, :] * jac[:, None, :, :]).sum(axis=-1) + damping_sq * np.eye(3)
+    cof = np.stack([np.stack([m[:, (a + 1) % 3, (b + 1) % 3] * m[:, (a + 2) % 3, (b + 2) % 3]
+                              - m[:, (a + 1) % 3, (b + 2) % 3] * m[:, (a + 2) % 3, (b + 1) % 3]
+                              for b in range(3)], axis=1) for a in range(3)], axis=1)
+    det = m[:, 0, 0] * cof[:, 0, 0] + m[:, 0, 1] * cof[:, 0, 1] + m[:, 0, 2] * cof[:, 0, 2]
+    x = (cof[:, 0] * dv[:, 0:1] + cof[:, 1] * dv[:, 1:2] + cof[:, 2] * dv[:, 2:3]) / det[:, None]
+    return jac[:, 0] * x[:, 0:1] + jac[:, 1] * x[:, 1:2] + jac[:, 2] * x[:, 2:3]
+
+
 @settings
 class EnvelopeConfig:
     """The envelope's limits (Panda figures from ``ula.envs.robot``)."""
@@ -58,6 +79,11 @@ class EnvelopeConfig:
     """Lower corner of the fingertip centre's box, m (robot base frame; the table top is z = 0)."""
     workspace_max: tuple[float, float, float] = robot.WORKSPACE_MAX
     """Upper corner of the fingertip centre's box, m."""
+    servo_lag_s: NonNegativeFloat = 0.1
+    """How late the arm's motion follows its command, s (the simulated servo: kv / kp = 0.1 s). A joint moving
+    at qd' under a command qd goes on to travel qd' lag + qd dt before it would come to rest, so the workspace step
+    keeps that stopping point in the box (given the joints' velocities) rather than where the command alone leads:
+    bounded by the command alone, the lagging hand coasts past the wall."""
 
     def __post_init__(self) -> None:
         if not np.all(np.less(self.workspace_min, self.workspace_max)):
@@ -83,7 +109,7 @@ class Envelope:
         self.box_hi = np.asarray(self.config.workspace_max, dtype=np.float64)
 
     def filter(self, qd: np.ndarray, q: np.ndarray, prev: np.ndarray, dt: float, ee: np.ndarray | None = None,
-               jac: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+               jac: np.ndarray | None = None, moving: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Make n commands safe.
 
         Args:
@@ -93,6 +119,8 @@ class Envelope:
             dt: time until the next command, s.
             ee: (n, 3) fingertip centres, m (None: from ``q`` by the DH table).
             jac: (n, 3, 7) their position Jacobians, m/rad (None: from ``q`` by the DH table).
+            moving: (n, 7) the joints' measured velocities, rad/s (None: at rest): the workspace step keeps the hand's
+                stopping point in the box, their coast over ``servo_lag_s`` included.
 
         Returns:
             (n, 7) joint velocities to send, rad/s, and (n, 5) whether each of :data:`LIMITS` changed each row.
@@ -108,25 +136,26 @@ class Envelope:
             ee, jac = robot.fingertip_kinematics(np.nan_to_num(q))
         ee, jac = np.asarray(ee, dtype=np.float64), np.asarray(jac, dtype=np.float64)
         prev = np.asarray(prev, dtype=np.float64)
+        moving = np.zeros_like(q) if moving is None else np.asarray(moving, dtype=np.float64)
         finite = (np.isfinite(qd).all(1) & np.isfinite(q).all(1) & np.isfinite(ee).all(1)
-                  & np.isfinite(jac).all((1, 2)) & np.isfinite(prev).all(1))
+                  & np.isfinite(jac).all((1, 2)) & np.isfinite(prev).all(1) & np.isfinite(moving).all(1))
         acted[:, 0] = ~finite
         if not finite.all():  # computed on zeros (no invalid-value warnings), stopped at the end
-            qd, q, prev = (np.where(finite[:, None], x, 0.0) for x in (qd, q, prev))
+            qd, q, prev, moving = (np.where(finite[:, None], x, 0.0) for x in (qd, q, prev, moving))
             ee = np.where(finite[:, None], ee, self.box_lo + (self.box_hi - self.box_lo) / 2)
             jac = np.where(finite[:, None, None], jac, 0.0)
+        if self.config.servo_lag_s > 0 and moving.any():  # where the hand coasts to under the present motion
+            ee = ee + _apply(jac, moving) * self.config.servo_lag_s
         lim = self.qd_limit
         out = np.clip(qd, -lim, lim)
         acted[:, 1] = np.any(out != qd, axis=1)
         # 3. Workspace: remove the Cartesian velocity that would leave the box within dt.
         lo, hi = self._box_velocity(ee, dt)
-        v = np.einsum("nij,nj->ni", jac, out)
+        v = _apply(jac, out)
         v_ok = np.clip(v, lo, hi)
         fix = np.abs(v - v_ok).max(axis=1) > 1e-12
         if fix.any():
-            j = jac[fix]
-            step = np.linalg.solve(j @ j.transpose(0, 2, 1) + 1e-4 * np.eye(3), (v_ok - v)[fix][..., None])
-            out[fix] = np.clip(out[fix] + (j.transpose(0, 2, 1) @ step)[..., 0], -lim, lim)
+            out[fix] = np.clip(out[fix] + _least_change(jac[fix], (v_ok - v)[fix], 1e-4), -lim, lim)
             acted[fix, 2] = True
         # 4. Acceleration between successive commands.
         room = self.qdd_limit * dt
@@ -141,11 +170,11 @@ class Envelope:
         acted[:, 4] = np.any(guarded != out, axis=1)
         out = guarded
         # 6. Last word: remove what steps 4-5 bent out of the box, then scale away any remainder.
-        v = np.einsum("nij,nj->ni", jac, out)
+        v = _apply(jac, out)
         for i in np.flatnonzero(np.any((v < lo) | (v > hi), axis=1)):
             out[i] = self._off_the_walls(out[i], q[i], jac[i], lo[i], hi[i], dt, down[i], up[i])
             acted[i, 2] = True
-        alpha = self._box_scale(np.einsum("nij,nj->ni", jac, out), ee, dt)
+        alpha = self._box_scale(_apply(jac, out), ee, dt)
         scaled = alpha < 1.0
         out[scaled] *= alpha[scaled, None]
         acted[scaled, 2] = True

@@ -162,8 +162,8 @@ class HouseholdEnv(PandaTaskEnv):
             d.eq_active[self._grasp] = 1
 
     # ----- the grasp -----
-    def apply_command(self, action: np.ndarray) -> np.ndarray:
-        qd = super().apply_command(action)
+    def apply_command(self, action: np.ndarray, safe: bool = False) -> np.ndarray:
+        qd = super().apply_command(action, safe)
         self.update_grasp()
         return qd
 
@@ -336,10 +336,10 @@ class HouseholdCupEnv(HouseholdEnv):
         # The bowl stands upright at a reset: its rim centre is its position plus the site's offset.
         self._pour_at = d.qpos[bowl:bowl + 3] + self.model.site_pos[self._site["bowl"]] + POUR_AT
 
-    def apply_command(self, action: np.ndarray) -> np.ndarray:
+    def apply_command(self, action: np.ndarray, safe: bool = False) -> np.ndarray:
         if self.gripper_open and self.grasp_distance() <= GRASP_RADIUS:
             self.set_gripper(False)  # the press a person makes here; the weld takes in update_grasp
-        return super().apply_command(action)
+        return super().apply_command(action, safe)
 
     def info(self) -> dict[str, Any]:
         s = self.named_state()

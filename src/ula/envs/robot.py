@@ -109,8 +109,19 @@ def dh_forward_kinematics(q: np.ndarray, tool_offset: float = FLANGE_D) -> np.nd
     return t @ tool
 
 
+def _compose(t: np.ndarray, link: np.ndarray) -> np.ndarray:
+    """t @ link for stacks of 4 x 4 transforms, as a product summed along a row's own last axis: each row's bits do
+    not depend on how many rows are stacked (a matrix product's kernel may change with the batch), so a batch of
+    arm states gives each state exactly what it alone gives (the simulated human's look-ahead against the env's own
+    step)."""
+    return (t[:, :, None, :] * link.transpose(0, 2, 1)[:, None, :, :]).sum(axis=-1)
+
+
 def fingertip_kinematics(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Fingertip centres (site "ee") and their position Jacobians for many arm poses at once, from the DH table.
+
+    Each row is computed by elementwise operations and sums along its own axes, so it is bit for bit the same in
+    any batch.
 
     Args:
         q: (n, 7) joint positions, rad.
@@ -131,10 +142,13 @@ def fingertip_kinematics(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         link[:, 1, 0], link[:, 1, 1], link[:, 1, 2], link[:, 1, 3] = st * ca, ct * ca, -sa, -DH_D[i] * sa
         link[:, 2, 0], link[:, 2, 1], link[:, 2, 2], link[:, 2, 3] = st * sa, ct * sa, ca, DH_D[i] * ca
         link[:, 3, 3] = 1.0
-        t = t @ link
+        t = _compose(t, link)
         axes[:, i], origins[:, i] = t[:, :3, 2], t[:, :3, 3]
     tip = t[:, :3, 3] + t[:, :3, 2] * (FLANGE_D + FINGERTIP_OFFSET)
-    jac = np.cross(axes, tip[:, None, :] - origins).transpose(0, 2, 1)
+    r = tip[:, None, :] - origins  # joint i's axis crossed with its lever arm to the tip, component by component
+    jac = np.stack([axes[..., 1] * r[..., 2] - axes[..., 2] * r[..., 1],
+                    axes[..., 2] * r[..., 0] - axes[..., 0] * r[..., 2],
+                    axes[..., 0] * r[..., 1] - axes[..., 1] * r[..., 0]], axis=1)
     return tip, jac
 
 

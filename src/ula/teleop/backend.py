@@ -117,7 +117,7 @@ class SimBackend(RobotBackend):
                           obs=self.env.observation(), gripper_open=self.env.gripper_open, info=self.env.info())
 
     def send(self, qd: np.ndarray) -> None:
-        self.env.apply_command(qd)
+        self.env.apply_command(qd, safe=True)  # through the safety layer already: the env's envelope is not repeated
 
     def stop(self) -> None:
         # A command turning zero moves the servo set-point to the joints (ula.envs.robot.Servo, brake on
@@ -126,7 +126,7 @@ class SimBackend(RobotBackend):
 
     def set_gripper(self, open_: bool) -> None:
         self.env.set_gripper(open_)
-        self.env.apply_command(self.data.ctrl[self.env.arm_ctrl].copy())
+        self.env.apply_command(self.data.ctrl[self.env.arm_ctrl].copy(), safe=True)
 
     def advance(self, dt: float) -> None:
         n = max(1, round(dt / self.timestep))

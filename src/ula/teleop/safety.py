@@ -58,8 +58,8 @@ class SafetyLayer:
         self.prev = np.zeros(robot.N_JOINTS)
         return self.prev.copy()
 
-    def filter(self, qd: np.ndarray, q: np.ndarray, ee: np.ndarray, jac_pos: np.ndarray, dt: float
-               ) -> tuple[np.ndarray, tuple[str, ...]]:
+    def filter(self, qd: np.ndarray, q: np.ndarray, ee: np.ndarray, jac_pos: np.ndarray, dt: float,
+               moving: np.ndarray | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
         """Make one command safe.
 
         Args:
@@ -68,6 +68,7 @@ class SafetyLayer:
             ee: (3,) end-effector position, m (base frame).
             jac_pos: (3, 7) position Jacobian of the end-effector, m/rad.
             dt: time until the next command, s.
+            moving: (7,) the joints' measured velocities, rad/s (None: at rest; ``EnvelopeConfig.servo_lag_s``).
 
         Returns:
             (7,) joint velocities to send, rad/s, and the names of the limits that changed the command.
@@ -78,7 +79,10 @@ class SafetyLayer:
         if qd.shape != (robot.N_JOINTS,) or q.shape != (robot.N_JOINTS,) or ee.shape != (3,) or jac_pos.shape != (
                 3, robot.N_JOINTS):
             return self.stop(), ("nonfinite",)
-        out, acted = self.envelope.filter(qd[None], q[None], self.prev[None], dt, ee[None], jac_pos[None])
+        moving = None if moving is None else np.asarray(moving, dtype=np.float64).reshape(1, -1)
+        if moving is not None and moving.shape != (1, robot.N_JOINTS):
+            return self.stop(), ("nonfinite",)
+        out, acted = self.envelope.filter(qd[None], q[None], self.prev[None], dt, ee[None], jac_pos[None], moving)
         if acted[0, 0]:
             return self.stop(), ("nonfinite",)
         self.prev = out[0].copy()
