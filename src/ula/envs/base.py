@@ -147,6 +147,8 @@ class PandaTaskEnv(gym.Env):
         """The arm's joint servos (their set-point rules, :class:`ula.envs.robot.Servo`)."""
         self._gripper_ctrl = self.model.actuator("gripper").id
         self._ee = self.model.site("ee").id
+        self._kin_data = mujoco.MjData(self.model)  # scratch state of hand_kinematics
+        self._jac_rows = np.zeros((3, self.model.nv))
         self._contact_sites = [self.model.site(n).id for n in self.contact_sites]
         self._loose = [self.model.body(n).id for n in self.loose_bodies]
         self.placement = self.sample_placement(np.random.default_rng(0))
@@ -267,10 +269,26 @@ class PandaTaskEnv(gym.Env):
         """
         actions = np.asarray(actions, dtype=np.float64).reshape(len(q), -1)
         if self.envelope is not None and not safe:
-            qd = self.envelope.filter(actions, q, previous, self.control_dt, moving=moving)[0]
+            ee, jac = self.hand_kinematics(q)
+            qd = self.envelope.filter(actions, q, previous, self.control_dt, ee, jac, moving)[0]
         else:
             qd = robot.guard_velocities(actions, q, self.control_dt, self.qd_limit)
         return qd, self.servo.setpoint(setpoints, q, qd, previous)
+
+    def hand_kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fingertip centres (site "ee", (n, 3), m) and their position Jacobians ((n, 3, 7), m/rad) of n arm poses
+        ((n, 7) joint positions, rad), computed by MuJoCo row by row on a scratch copy of the state (the arm's chain
+        does not depend on the other joints), so that a row is the same in any batch."""
+        q = np.nan_to_num(np.asarray(q, dtype=np.float64))
+        m, d = self.model, self._kin_data
+        ee, jac = np.empty((len(q), 3)), np.empty((len(q), 3, robot.N_JOINTS))
+        for i, row in enumerate(q):
+            d.qpos[self._arm_qpos] = row
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_jacSite(m, d, self._jac_rows, None, self._ee)
+            ee[i], jac[i] = d.site_xpos[self._ee], self._jac_rows[:, self._arm_dof]
+        return ee, jac
 
     def load_model(self) -> mujoco.MjModel:
         """The scene of :attr:`scene_xml`."""

@@ -3,8 +3,8 @@
 One configuration (:class:`EnvelopeConfig`) and one implementation (:class:`Envelope`) serve every stage that
 moves an arm: teleoperation's safety layer (``ula.teleop.safety``, one command at a time, with the backend's
 measured hand position and Jacobian) and a task env's own step with ``envelope`` on (pre-training, rollouts,
-demonstrations, evaluation and the simulated human's look-ahead, the hand and Jacobian from the DH table,
-:func:`ula.envs.robot.fingertip_kinematics`). The limits, applied in this order to each row:
+demonstrations, evaluation and the simulated human's look-ahead; the hand and Jacobian from MuJoCo,
+``PandaTaskEnv.hand_kinematics``, or without a model from the DH table, :func:`ula.envs.robot.fingertip_kinematics`). The limits, applied in this order to each row:
 
 1. **Non-finite** command, state or Jacobian (NaN, inf): stop (all zeros).
 2. **Velocity**: each joint clipped to ``max_joint_speed`` and never above the arm's speed limit.
