@@ -16,11 +16,9 @@ from pathlib import Path
 from typing import TypeVar
 
 from ula.errors import ConfigError
+from ula.settings import MAX_SEED
 
 T = TypeVar("T")
-
-MAX_SEED = 2**31 - 1
-"""Largest seed (numpy takes up to 2^32 - 1; stages add offsets to a run's seed)."""
 
 
 def int_in(low: int, high: int | None = None) -> Callable[[str], int]:

@@ -42,8 +42,10 @@ PositiveFloat = Annotated[float, Field(gt=0)]
 """A finite float > 0."""
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 """A finite float >= 0."""
-Seed = Annotated[int, Field(ge=0, lt=2**31)]
-"""A random seed: numpy takes 0 .. 2^32 - 1, and stages add offsets to a run's seed."""
+MAX_SEED = 2**31 - 1
+"""Largest seed (numpy takes up to 2^32 - 1; stages add offsets to a run's seed): settings and flags alike."""
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+"""A random seed, 0 .. :data:`MAX_SEED`."""
 
 _CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False)
 

@@ -137,8 +137,9 @@ class Envelope:
         ee, jac = np.asarray(ee, dtype=np.float64), np.asarray(jac, dtype=np.float64)
         prev = np.asarray(prev, dtype=np.float64)
         moving = np.zeros_like(q) if moving is None else np.asarray(moving, dtype=np.float64)
-        finite = (np.isfinite(qd).all(1) & np.isfinite(q).all(1) & np.isfinite(ee).all(1)
-                  & np.isfinite(jac).all((1, 2)) & np.isfinite(prev).all(1) & np.isfinite(moving).all(1))
+        # A sum is finite only if every term is (a huge finite row overflowing to inf is stopped too: harmless).
+        with np.errstate(over="ignore", invalid="ignore"):
+            finite = np.isfinite(qd.sum(1) + q.sum(1) + ee.sum(1) + jac.sum((1, 2)) + prev.sum(1) + moving.sum(1))
         acted[:, 0] = ~finite
         if not finite.all():  # computed on zeros (no invalid-value warnings), stopped at the end
             qd, q, prev, moving = (np.where(finite[:, None], x, 0.0) for x in (qd, q, prev, moving))
@@ -147,26 +148,26 @@ class Envelope:
         if self.config.servo_lag_s > 0 and moving.any():  # where the hand coasts to under the present motion
             ee = ee + _apply(jac, moving) * self.config.servo_lag_s
         lim = self.qd_limit
-        out = np.clip(qd, -lim, lim)
+        out = np.minimum(np.maximum(qd, -lim), lim)
         acted[:, 1] = np.any(out != qd, axis=1)
         # 3. Workspace: remove the Cartesian velocity that would leave the box within dt.
         lo, hi = self._box_velocity(ee, dt)
         v = _apply(jac, out)
-        v_ok = np.clip(v, lo, hi)
+        v_ok = np.minimum(np.maximum(v, lo), hi)
         fix = np.abs(v - v_ok).max(axis=1) > 1e-12
         if fix.any():
             out[fix] = np.clip(out[fix] + _least_change(jac[fix], (v_ok - v)[fix], 1e-4), -lim, lim)
             acted[fix, 2] = True
         # 4. Acceleration between successive commands.
         room = self.qdd_limit * dt
-        ramped = np.clip(out, prev - room, prev + room)
+        ramped = np.minimum(np.maximum(out, prev - room), prev + room)
         acted[:, 3] = np.any(ramped != out, axis=1)
         out = ramped
         # 5. Position: slow down inside the margin, never cross the limit.
         m = self.config.position_margin
         up = lim * np.clip((self.limits.q_max - q) / m, 0.0, 1.0) if m > 0 else np.broadcast_to(lim, q.shape)
         down = lim * np.clip((q - self.limits.q_min) / m, 0.0, 1.0) if m > 0 else np.broadcast_to(lim, q.shape)
-        guarded = robot.guard_velocities(np.clip(out, -down, up), q, dt, lim, self.limits)
+        guarded = robot.guard_velocities(np.minimum(np.maximum(out, -down), up), q, dt, lim, self.limits)
         acted[:, 4] = np.any(guarded != out, axis=1)
         out = guarded
         # 6. Last word: remove what steps 4-5 bent out of the box, then scale away any remainder.
@@ -207,9 +208,9 @@ class Envelope:
 
     def _box_scale(self, v: np.ndarray, ee: np.ndarray, dt: float) -> np.ndarray:
         """Per row, the largest alpha in [0, 1] with ee + alpha v dt inside the box, or not further outside."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            up = np.where(v > 0, np.maximum(self.box_hi - ee, 0.0) / (v * dt), np.inf)
-            down = np.where(v < 0, np.maximum(ee - self.box_lo, 0.0) / (-v * dt), np.inf)
+        rising, falling = v > 0, v < 0
+        up = np.where(rising, np.maximum(self.box_hi - ee, 0.0) / np.where(rising, v * dt, 1.0), np.inf)
+        down = np.where(falling, np.maximum(ee - self.box_lo, 0.0) / np.where(falling, -v * dt, 1.0), np.inf)
         return np.maximum(0.0, np.minimum(1.0, np.minimum(up, down).min(axis=1)))
 
     def in_box(self, ee: np.ndarray) -> bool:
