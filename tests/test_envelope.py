@@ -117,3 +117,16 @@ def test_an_env_gives_each_state_of_a_batch_what_it_gives_that_state_alone():
 def test_the_envelope_config_refuses_an_empty_box():
     with pytest.raises(ConfigError, match="empty"):
         EnvelopeConfig(workspace_min=(0.5, 0.0, 0.0), workspace_max=(0.4, 1.0, 1.0))
+
+
+def test_the_commands_sent_untouched_are_those_every_limit_leaves_as_they_are():
+    """The shortcut for rows far from every limit gives what the limits' steps give them: the command itself."""
+    qd, q, prev, ee, jac = random_rows(400, seed=7)
+    qd = qd * 0.05
+    prev = qd + np.random.default_rng(8).normal(0.0, 0.5, qd.shape)
+    envelope = Envelope()
+    calm = envelope._untouched(qd, q, prev, 0.1, ee, jac)
+    assert 50 < calm.sum() < 350
+    limited, acted = envelope._limit(qd, q, prev, 0.1, ee, jac)
+    np.testing.assert_array_equal(limited[calm], qd[calm])
+    assert not acted[calm].any() and acted[~calm].any(axis=1).all()

@@ -147,9 +147,36 @@ class Envelope:
             jac = np.where(finite[:, None, None], jac, 0.0)
         if self.config.servo_lag_s > 0 and moving.any():  # where the hand coasts to under the present motion
             ee = ee + _apply(jac, moving) * self.config.servo_lag_s
+        out = qd.copy()
+        busy = finite & ~self._untouched(qd, q, prev, dt, ee, jac)
+        if busy.any():
+            out[busy], acted[busy, 1:] = self._limit(qd[busy], q[busy], prev[busy], dt, ee[busy], jac[busy])
+        out[~finite] = 0.0
+        return out, acted
+
+    def _untouched(self, qd: np.ndarray, q: np.ndarray, prev: np.ndarray, dt: float, ee: np.ndarray,
+                   jac: np.ndarray) -> np.ndarray:
+        """Rows that no limit would change (each of :meth:`_limit`'s tests, passed by the command itself): they are
+        sent as they are, without the steps' arithmetic (most commands, far from every limit)."""
+        lim, room, m = self.qd_limit, self.qdd_limit * dt, self.config.position_margin
+        to_max, to_min = self.limits.q_max - q, q - self.limits.q_min
+        up = np.minimum(lim, np.maximum(to_max, 0.0) / dt)  # the speed cap and robot.guard_velocities' room ...
+        down = np.minimum(lim, np.maximum(to_min, 0.0) / dt)
+        if m > 0:  # ... and the margin's slow-down
+            up = np.minimum(up, lim * np.minimum(np.maximum(to_max / m, 0.0), 1.0))
+            down = np.minimum(down, lim * np.minimum(np.maximum(to_min / m, 0.0), 1.0))
+        lo, hi = self._box_velocity(ee, dt)
+        v = _apply(jac, qd)
+        return (((qd >= np.maximum(-down, prev - room)) & (qd <= np.minimum(up, prev + room))).all(axis=1)
+                & ((v >= lo) & (v <= hi)).all(axis=1) & (self._box_scale(v, ee, dt) >= 1.0))
+
+    def _limit(self, qd: np.ndarray, q: np.ndarray, prev: np.ndarray, dt: float, ee: np.ndarray, jac: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Steps 2-6 on finite rows; the commands and whether each of the limits but the first acted."""
+        acted = np.zeros((len(q), len(LIMITS) - 1), dtype=bool)
         lim = self.qd_limit
         out = np.minimum(np.maximum(qd, -lim), lim)
-        acted[:, 1] = np.any(out != qd, axis=1)
+        acted[:, 0] = np.any(out != qd, axis=1)
         # 3. Workspace: remove the Cartesian velocity that would leave the box within dt.
         lo, hi = self._box_velocity(ee, dt)
         v = _apply(jac, out)
@@ -157,29 +184,28 @@ class Envelope:
         fix = np.abs(v - v_ok).max(axis=1) > 1e-12
         if fix.any():
             out[fix] = np.clip(out[fix] + _least_change(jac[fix], (v_ok - v)[fix], 1e-4), -lim, lim)
-            acted[fix, 2] = True
+            acted[fix, 1] = True
         # 4. Acceleration between successive commands.
         room = self.qdd_limit * dt
         ramped = np.minimum(np.maximum(out, prev - room), prev + room)
-        acted[:, 3] = np.any(ramped != out, axis=1)
+        acted[:, 2] = np.any(ramped != out, axis=1)
         out = ramped
         # 5. Position: slow down inside the margin, never cross the limit.
         m = self.config.position_margin
         up = lim * np.clip((self.limits.q_max - q) / m, 0.0, 1.0) if m > 0 else np.broadcast_to(lim, q.shape)
         down = lim * np.clip((q - self.limits.q_min) / m, 0.0, 1.0) if m > 0 else np.broadcast_to(lim, q.shape)
         guarded = robot.guard_velocities(np.minimum(np.maximum(out, -down), up), q, dt, lim, self.limits)
-        acted[:, 4] = np.any(guarded != out, axis=1)
+        acted[:, 3] = np.any(guarded != out, axis=1)
         out = guarded
         # 6. Last word: remove what steps 4-5 bent out of the box, then scale away any remainder.
         v = _apply(jac, out)
         for i in np.flatnonzero(np.any((v < lo) | (v > hi), axis=1)):
             out[i] = self._off_the_walls(out[i], q[i], jac[i], lo[i], hi[i], dt, down[i], up[i])
-            acted[i, 2] = True
+            acted[i, 1] = True
         alpha = self._box_scale(_apply(jac, out), ee, dt)
         scaled = alpha < 1.0
         out[scaled] *= alpha[scaled, None]
-        acted[scaled, 2] = True
-        out[~finite] = 0.0
+        acted[scaled, 1] = True
         return out, acted
 
     def _box_velocity(self, ee: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
