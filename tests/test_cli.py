@@ -323,3 +323,31 @@ def test_console_script_is_installed(tmp_path):
     proc = subprocess.run([script, "run", "juggling"], cwd=tmp_path, capture_output=True, text=True, timeout=120,
                           check=False)
     assert_one_line_error(proc, "unknown environment 'juggling'")
+
+
+def _subparsers(parser):
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield sub
+                yield from _subparsers(sub)
+
+
+def test_every_commands_help_shows_each_options_default():
+    import argparse
+
+    from ula.cli import _parser
+
+    missing = []
+    for sub in _subparsers(_parser()):
+        formatter = sub._get_formatter()
+        for action in sub._actions:
+            default = action.default
+            if (not action.option_strings or default is None or default is False or default is argparse.SUPPRESS
+                    or default == [] or isinstance(action, argparse._HelpAction)):
+                continue
+            if "default" not in (formatter._get_help_string(action) or "").lower():
+                missing.append(f"{sub.prog} {action.option_strings[0]}")
+    assert missing == []

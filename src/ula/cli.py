@@ -25,7 +25,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from ula.arguments import apply_config_flags, count, finite_float, int_in, is_config_flag, seed, writable_dir
 from ula.errors import ConfigError, UlaError
@@ -41,8 +41,30 @@ DATASET_SUFFIXES = (".h5", ".hdf5")
 """File endings `ula export` reads as datasets (any other file is a decoder)."""
 
 
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """Help that ends each option's text with its default (unless the text already names it)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (not action.option_strings or action.default is None or action.default is False
+                or action.default is argparse.SUPPRESS or action.default == [] or "(default" in text
+                or "default:" in text.lower()):
+            return action.help
+        return f"{text} (default: %(default)s)".strip()
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse whose usage errors are one ``ula: error:`` line and exit status 2, like every other error."""
+    """argparse whose usage errors are one ``ula: error:`` line and exit status 2, like every other error, and whose
+    help gives every option's default."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
+        if kwargs.get("help") is None and kwargs.get("default") is not None and kwargs.get("default") is not False:
+            kwargs["help"] = " "  # an option without text still shows its default
+        return super().add_argument(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"ula: error: {message} (see `{self.prog} --help`)\n")
@@ -59,7 +81,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("env", help="environment name (e.g. opening)")
         p.add_argument("--out", type=Path, default=None, help="run directory (default: runs/ENV)")
         p.add_argument("--seed", type=seed, default=0, help="seed of every stage")
-        p.add_argument("--preset", default="default", help="preset name (default, serial, quick, reproduce) or JSON file")
+        p.add_argument("--preset", default="default", help="preset name: default, serial, quick, reproduce, or a JSON file")
         return p
 
     stage("run", "pre-train, roll out, train and evaluate (ours and the random-policy ablation)")
@@ -70,8 +92,10 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--force", action="store_true", help="redo even if the output exists")
     p = stage("eval", "evaluate a decoder with the simulated human")
     p.add_argument("--decoder", type=Path, required=True, help="decoder file (.pt)")
-    p.add_argument("--placement-seed", type=seed, default=None, help="seed of the evaluation placements")
-    p.add_argument("--placements", type=int_in(1, MAX_PLACEMENTS), default=None, help="number of placements")
+    p.add_argument("--placement-seed", type=seed, default=None,
+                   help="seed of the evaluation placements (default: the preset's)")
+    p.add_argument("--placements", type=int_in(1, MAX_PLACEMENTS), default=None,
+                   help="number of placements (default: the preset's)")
     p.add_argument("--workers", type=count, default=None,
                    help="processes the episodes are shared among (default: every core; results do not depend on it)")
     p.add_argument("--human", choices=("preset", "greedy", "two-stroke", "person"), default="preset",
