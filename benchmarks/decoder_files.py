@@ -4,11 +4,15 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from ula import decoders
 from ula.envs import registry
+from ula.provenance import CpuShare
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "src" / "ula" / "decoders"
@@ -38,3 +42,15 @@ def name_of(path: Path) -> str:
     if path.parent == SHIPPED:
         return f"shipped {path.stem}"
     return f"{path.parent.name}/{path.stem}"
+
+
+def finish(share: CpuShare, json_path: Path | None, report: dict[str, Any], default: Callable[[Any], Any]) -> None:
+    """End a comparison: print the CPU seconds of this run and of every other process meanwhile (the machine's
+    load), and write ``report`` to ``json_path`` if one was given (``default`` serialises what json cannot)."""
+    cpu = share.read()
+    print()
+    print(f"CPU seconds: this run {cpu['this_run']}, every other process meanwhile {cpu['other_processes']}; "
+          f"load average {os.getloadavg()[0]:.2f} at the end")
+    if json_path:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(report, default=default))

@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from decoder_files import env_of, name_of
+from decoder_files import env_of, finish, name_of
 
 from ula import decoders, provenance
 from ula.envs import registry
@@ -114,14 +114,7 @@ def main() -> None:
             measured[digest] = (name, result)
         print(row(task_of(env), name, result, seconds), flush=True)
         out.append({"decoder": str(path), "name": name, "env": env, "sha256": digest, **result.to_dict()})
-    cpu = share.read()
-    print()
-    print(f"CPU seconds: this run {cpu['this_run']}, every other process meanwhile {cpu['other_processes']}; "
-          f"load average {os.getloadavg()[0]:.2f} at the end")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"config": plain(dataclasses.asdict(config)), "machine": info, "decoders": out},
-                                        default=_plain))
+    finish(share, args.json, {"config": plain(dataclasses.asdict(config)), "machine": info, "decoders": out}, _plain)
 
 
 def _plain(value):

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from decoder_files import SHIPPED, env_of, name_of
+from decoder_files import SHIPPED, env_of, finish, name_of
 
 from ula import decoders, envs, provenance
 from ula.config import load_preset
@@ -190,14 +190,8 @@ def main() -> None:
             print(row(task.name, name, result, plan, task.show), flush=True)
             out.append({"decoder": str(path), "name": name, "env": env, "sha256": key, "participant": p,
                         "planner": plan, **result})
-    cpu = share.read()
-    print()
-    print(f"CPU seconds: this run {cpu['this_run']}, every other process meanwhile {cpu['other_processes']}; "
-          f"load average {os.getloadavg()[0]:.2f} at the end")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"configs": {p: plain(dataclasses.asdict(c)) for p, c in configs.items()},
-                                         "machine": info, "decoders": out}, default=str))
+    finish(share, args.json, {"configs": {p: plain(dataclasses.asdict(c)) for p, c in configs.items()},
+                              "machine": info, "decoders": out}, str)
 
 
 if __name__ == "__main__":
