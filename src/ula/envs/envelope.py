@@ -54,15 +54,11 @@ def _apply(jac: np.ndarray, qd: np.ndarray) -> np.ndarray:
 
 def _least_change(jac: np.ndarray, dv: np.ndarray, damping_sq: float) -> np.ndarray:
     """Per row, J^T (J J^T + d I)^-1 dv for (n, 3, 7) Jacobians and (n, 3) velocity changes (damped least squares,
-    :func:`ula.envs.robot.damped_least_squares`), with the 3 x 3 solve written out (Cramer's rule) so that each row
-    is the same in any batch."""
+    :func:`ula.envs.robot.damped_least_squares`, for a batch): products summed along each row's own last axis and one
+    LAPACK solve per row, so that each row is the same in any batch."""
     m = (jac[:, :, None, :] * jac[:, None, :, :]).sum(axis=-1) + damping_sq * np.eye(3)
-    cof = np.stack([np.stack([m[:, (a + 1) % 3, (b + 1) % 3] * m[:, (a + 2) % 3, (b + 2) % 3]
-                              - m[:, (a + 1) % 3, (b + 2) % 3] * m[:, (a + 2) % 3, (b + 1) % 3]
-                              for b in range(3)], axis=1) for a in range(3)], axis=1)
-    det = m[:, 0, 0] * cof[:, 0, 0] + m[:, 0, 1] * cof[:, 0, 1] + m[:, 0, 2] * cof[:, 0, 2]
-    x = (cof[:, 0] * dv[:, 0:1] + cof[:, 1] * dv[:, 1:2] + cof[:, 2] * dv[:, 2:3]) / det[:, None]
-    return jac[:, 0] * x[:, 0:1] + jac[:, 1] * x[:, 1:2] + jac[:, 2] * x[:, 2:3]
+    x = np.linalg.solve(m, dv[..., None])[..., 0]
+    return (jac.transpose(0, 2, 1) * x[:, None, :]).sum(axis=-1)
 
 
 @settings
