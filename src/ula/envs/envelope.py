@@ -154,13 +154,10 @@ class Envelope:
                    jac: np.ndarray) -> np.ndarray:
         """Rows that no limit would change (each of :meth:`_limit`'s tests, passed by the command itself): they are
         sent as they are, without the steps' arithmetic (most commands, far from every limit)."""
-        lim, room, m = self.qd_limit, self.qdd_limit * dt, self.config.position_margin
-        to_max, to_min = self.limits.q_max - q, q - self.limits.q_min
-        up = np.minimum(lim, np.maximum(to_max, 0.0) / dt)  # the speed cap and robot.guard_velocities' room ...
-        down = np.minimum(lim, np.maximum(to_min, 0.0) / dt)
-        if m > 0:  # ... and the margin's slow-down
-            up = np.minimum(up, lim * np.minimum(np.maximum(to_max / m, 0.0), 1.0))
-            down = np.minimum(down, lim * np.minimum(np.maximum(to_min / m, 0.0), 1.0))
+        lim, room = self.qd_limit, self.qdd_limit * dt
+        up, down = self._margins(q)  # the margin's slow-down, the speed cap and robot.guard_velocities' room
+        up = np.minimum(up, np.minimum(lim, np.maximum(self.limits.q_max - q, 0.0) / dt))
+        down = np.minimum(down, np.minimum(lim, np.maximum(q - self.limits.q_min, 0.0) / dt))
         lo, hi = self._box_velocity(ee, dt)
         v = _apply(jac, qd)
         return (((qd >= np.maximum(-down, prev - room)) & (qd <= np.minimum(up, prev + room))).all(axis=1)
@@ -187,9 +184,7 @@ class Envelope:
         acted[:, 2] = np.any(ramped != out, axis=1)
         out = ramped
         # 5. Position: slow down inside the margin, never cross the limit.
-        m = self.config.position_margin
-        up = lim * np.clip((self.limits.q_max - q) / m, 0.0, 1.0) if m > 0 else np.broadcast_to(lim, q.shape)
-        down = lim * np.clip((q - self.limits.q_min) / m, 0.0, 1.0) if m > 0 else np.broadcast_to(lim, q.shape)
+        up, down = self._margins(q)
         guarded = robot.guard_velocities(np.minimum(np.maximum(out, -down), up), q, dt, lim, self.limits)
         acted[:, 3] = np.any(guarded != out, axis=1)
         out = guarded
@@ -203,6 +198,15 @@ class Envelope:
         out[scaled] *= alpha[scaled, None]
         acted[scaled, 1] = True
         return out, acted
+
+    def _margins(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 7) speed bounds toward each joint's upper and lower limit: the cap, falling linearly to zero inside
+        ``position_margin`` of the limit."""
+        lim, m = self.qd_limit, self.config.position_margin
+        if m <= 0:
+            return np.broadcast_to(lim, q.shape), np.broadcast_to(lim, q.shape)
+        return (lim * np.clip((self.limits.q_max - q) / m, 0.0, 1.0),
+                lim * np.clip((q - self.limits.q_min) / m, 0.0, 1.0))
 
     def _box_velocity(self, ee: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Bounds (m/s per axis) of the hand's velocity that keeps it in the box over ``dt``, or from going further
