@@ -6,7 +6,8 @@
 For each env, the two settings are trained in turn (``--repeats`` times each, alternating, fresh runs from step 0;
 ``--steps`` env steps, the default's 8 envs and one update per 8 steps). Reported: env steps/s while training
 (median of the repeats) and its ratio, on against off, and the share of the visited states whose fingertip centre
-(from the joints, ``ula.envs.robot.fingertip_positions``) lies outside the teleop box, and below its floor.
+(from the joints, ``ula.envs.robot.fingertip_positions``) lies outside the teleop box (at all, and by more than 2 mm),
+and below its floor, and the farthest any went out.
 """
 
 from __future__ import annotations
@@ -47,20 +48,23 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=2)
     args = p.parse_args()
     lo, hi = np.array(robot.WORKSPACE_MIN), np.array(robot.WORKSPACE_MAX)
-    print(f"{'env':<10} {'envelope':<9} {'env steps/s':>12} {'outside box':>12} {'below floor':>12}")
+    print(f"{'env':<10} {'envelope':<9} {'env steps/s':>12} {'outside box':>12} {'by > 2 mm':>10} {'below floor':>12} "
+          f"{'farthest out':>13}")
     for env in args.envs:
         rates: dict[bool, list[float]] = {False: [], True: []}
-        shares: dict[bool, tuple[float, float]] = {}
+        shares: dict[bool, tuple[float, ...]] = {}
         for _ in range(args.repeats):
             for on in (False, True):
                 rate, obs = train(env, args.steps, on)
                 rates[on].append(rate)
                 tip = robot.fingertip_positions(obs[:, :robot.N_JOINTS])
-                shares[on] = (float(np.mean(np.any((tip < lo) | (tip > hi), axis=1))),
-                              float(np.mean(tip[:, 2] < lo[2])))
+                out = np.maximum(lo - tip, 0.0).max(axis=1) + np.maximum(tip - hi, 0.0).max(axis=1)
+                shares[on] = (float(np.mean(out > 0)), float(np.mean(out > 0.002)), float(np.mean(tip[:, 2] < lo[2])),
+                              float(out.max()))
         for on in (False, True):
-            print(f"{env:<10} {'on' if on else 'off':<9} {np.median(rates[on]):>12.0f} {100 * shares[on][0]:>11.1f}% "
-                  f"{100 * shares[on][1]:>11.1f}%")
+            out, far, below, farthest = shares[on]
+            print(f"{env:<10} {'on' if on else 'off':<9} {np.median(rates[on]):>12.0f} {100 * out:>11.2f}% {100 * far:>9.2f}% "
+                  f"{100 * below:>11.2f}% {1000 * farthest:>10.1f} mm")
         print(f"{env:<10} on / off: {np.median(rates[True]) / np.median(rates[False]):.2f} x the env steps/s")
 
 

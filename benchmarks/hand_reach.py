@@ -11,7 +11,7 @@ that layer.
 
 Press: the arm driven straight down onto an empty spot of the table at 0.3 m/s for 2 s (damped least squares on
 the ee site's Jacobian, joint velocities within the Panda's limits); the deepest contact of the arm with the
-table, i.e. how far the fingers sink into it.
+table, i.e. how far the fingers sink into it (the env's envelope off, so that nothing stops the hand first).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def dataset(path: str) -> None:
 
 
 def press(name: str, seconds: float = 2.0, speed: float = 0.3) -> None:
-    env = envs.make(name).unwrapped
+    env = envs.make(name, envelope=False).unwrapped  # the table itself, with nothing to stop the hand
     env.reset(seed=0)
     m, d = env.model, env.data
     table = m.geom("table").id

@@ -45,6 +45,15 @@ def opening_env():
 
 
 @pytest.fixture
+def bare_opening_env():
+    """The Opening env with its envelope off: commands pass the joint guard and the servo alone (what a command
+    that teleoperation's safety layer already made safe meets, ``apply_command(safe=True)``)."""
+    env = envs.make("opening", envelope=False)
+    yield env
+    env.close()
+
+
+@pytest.fixture
 def decoder_factory() -> Callable[..., Decoder]:
     """Build a decoder for an env by hand: random weights (or all-zero output), identity normalisation.
 

@@ -151,9 +151,9 @@ def test_malformed_action_commands_zero_velocity(opening_env):
         np.testing.assert_array_equal(base.data.ctrl[base.arm_ctrl], np.zeros(7))
 
 
-def test_commands_are_clipped_to_the_velocity_limits(opening_env):
-    base = opening_env.unwrapped
-    opening_env.reset(seed=0, options={"q": robot.HOME_Q})
+def test_commands_are_clipped_to_the_velocity_limits(bare_opening_env):
+    base = bare_opening_env.unwrapped
+    bare_opening_env.reset(seed=0, options={"q": robot.HOME_Q})
     sent = base.apply_command(np.full(7, 100.0))
     np.testing.assert_array_equal(sent, base.qd_limit)
     np.testing.assert_array_equal(base.data.ctrl[base.arm_ctrl], base.qd_limit)
@@ -220,14 +220,14 @@ def test_guard_velocities_guards_each_row_alone():
 
 @pytest.mark.parametrize("joint", [0, 6])  # joints whose full sweep from home hits nothing
 @pytest.mark.parametrize("direction", [1.0, -1.0])
-def test_full_speed_command_stops_at_the_position_limit(opening_env, joint, direction):
-    base = opening_env.unwrapped
-    opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.0})
+def test_full_speed_command_stops_at_the_position_limit(bare_opening_env, joint, direction):
+    base = bare_opening_env.unwrapped
+    bare_opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.0})
     action = np.zeros(7)
     action[joint] = direction * base.qd_limit[joint]
     worst = 0.0
     for _ in range(70):  # 7 s: far more than the sweep takes
-        opening_env.step(action)
+        bare_opening_env.step(action)
         q = base.joint_positions()
         worst = max(worst, float(np.max(q - robot.Q_MAX)), float(np.max(robot.Q_MIN - q)))
         act = base.data.act[base._arm_act]
@@ -460,15 +460,15 @@ def test_released_arm_holds_the_cup_without_sagging():
     env.close()
 
 
-def test_released_command_after_pushing_into_the_table_stops_the_arm(opening_env):
+def test_released_command_after_pushing_into_the_table_stops_the_arm(bare_opening_env):
     """A blocked joint must not wind the servo's set-point up: releasing the stick ends the push at once."""
-    base = opening_env.unwrapped
-    opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.0})
+    base = bare_opening_env.unwrapped
+    bare_opening_env.reset(seed=0, options={"q": robot.HOME_Q, "opening": 0.0})
     qd = np.zeros(7)
     qd[1] = 0.6  # shoulder forward: the hand swings down onto the table and stays pressed on it
     blocked = 0
     for _ in range(30):
-        opening_env.step(qd)
+        bare_opening_env.step(qd)
         blocked += base.data.ncon > 0 and np.linalg.norm(base.data.qvel[base._arm_qpos]) < 0.3
     assert blocked > 10
     servo = base.servo
@@ -478,7 +478,7 @@ def test_released_command_after_pushing_into_the_table_stops_the_arm(opening_env
     pressed = base.joint_positions()[1]
     most = pressed
     for _ in range(20):
-        opening_env.step(np.zeros(7))
+        bare_opening_env.step(np.zeros(7))
         most = max(most, base.joint_positions()[1])
     assert most <= pressed + 1e-3  # no further push into the table (the contact eases the arm back)
     # at rest within 2 s (the wrist, pressed beyond its 12 N m, yields to the contact for ~1 s first)

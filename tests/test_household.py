@@ -359,22 +359,22 @@ def test_the_task_script_does_every_subtask_in_order_through_physics(env, kind):
     assert all(np.all(np.abs(a) <= base.qd_limit + 1e-12) for a in rec["act"])  # every command within the limits
 
 
-def press_down(env, steps: int, velocity) -> float:
-    """Drive the fingertip centre at ``velocity`` (m/s; the hand's orientation held) for ``steps`` control steps;
-    its lowest height."""
-    base = env.unwrapped
-    kin, low = ArmKinematics(base), np.inf
-    for _ in range(steps):
-        qd = kin.resolved_rate(np.r_[velocity, 0.0, 0.0, 0.0])
-        env.step(np.clip(qd, -base.qd_limit, base.qd_limit))
-        low = min(low, base.ee_position()[2])
-    return low
-
-
-def test_the_fingers_sink_into_the_soft_table():
-    """Every built-in scene has MuJoCo's soft table: pressed down at 0.3 m/s the fingertip centre goes below the
-    table top itself (docs/environments.md; what the safety envelope must keep the hand from)."""
-    env = household.HouseholdEnv()
+@pytest.mark.parametrize("name", ["household", "pushing"])
+def test_the_table_is_rigid_under_a_hand_pressed_into_it(name):
+    """Pressed down at 0.3 m/s with no envelope to stop it, the arm's contacts with the table go at most 3 mm into it
+    (the scenes' rigid contacts, class ``surface``: with MuJoCo's default soft ones the fingers sank 2.5 cm)."""
+    env = envs.make(name, envelope=False)
     env.reset(seed=0)
-    assert press_down(env, 20, (0.0, -0.05, -0.3)) < 0.0
+    m, d = env.unwrapped.model, env.unwrapped.data
+    table = m.geom("table").id
+    arm = {b for b in range(m.nbody) if m.body(b).name.startswith(("link", "hand", "left_finger", "right_finger"))}
+    deepest, kin = 0.0, ArmKinematics(env.unwrapped)
+    for _ in range(20):
+        env.step(np.clip(kin.resolved_rate(np.r_[0.0, -0.05, -0.3, 0.0, 0.0, 0.0]), -1.0, 1.0))
+        for c in d.contact[:d.ncon]:
+            other = c.geom2 if c.geom1 == table else c.geom1 if c.geom2 == table else None
+            if other is not None and m.geom_bodyid[other] in arm:
+                deepest = min(deepest, c.dist)
+    assert env.unwrapped.ee_position()[2] < 0.03  # it did press into the table
+    assert -0.003 <= deepest < 0.0
     env.close()

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from ula import envs
+from ula import decoders, envs
 from ula.envs import TASKS, robot
 from ula.errors import ArtifactError, ConfigError
 from ula.evaluate import EvalConfig, evaluate, placements
@@ -85,7 +85,8 @@ def brute_force_costs(env, human: SimulatedHuman, goal: np.ndarray) -> np.ndarra
     """J of every candidate held for H control steps, each simulated on its own MjData with mj_step.
 
     As the human does, the action is re-decoded from each candidate's simulated state at every control step
-    (decoded as one batch: float32 rounding differs between batch sizes) and guarded at that state.
+    (decoded as one batch: float32 rounding differs between batch sizes) and made safe at that state by the env's own
+    command path (its envelope), one state at a time.
     """
     base = env.unwrapped
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -101,9 +102,9 @@ def brute_force_costs(env, human: SimulatedHuman, goal: np.ndarray) -> np.ndarra
         obs = np.array([base.observation(d) for d in datas])
         actions = human.decoder(human.candidates, obs)
         for data, action, o in zip(datas, actions, obs):
-            qd = robot.guard_velocity(action, o[:7], base.control_dt, base.qd_limit)
-            data.act[base._arm_act] = base.servo.setpoint(data.act[base._arm_act], o[:7], qd, data.ctrl[base.arm_ctrl])
-            data.ctrl[base.arm_ctrl] = qd
+            qd, setpoint = base.commands(action[None], o[None, :7], data.act[base._arm_act][None],
+                                         data.ctrl[base.arm_ctrl][None], data.qvel[base._arm_dof][None])
+            data.act[base._arm_act], data.ctrl[base.arm_ctrl] = setpoint[0], qd[0]
             for _ in range(base.n_substeps):
                 mujoco.mj_step(base.model, data)
             mujoco.mj_kinematics(base.model, data)
@@ -338,11 +339,9 @@ def test_evaluate_with_a_still_arm_measures_the_start_error(decoder_factory):
         assert set(episode) >= {"placement", "start", "goal", "final_error", "closest_error", "final_state"}
 
 
-def test_evaluation_on_two_workers_gives_the_same_episodes(decoder_factory):
+def test_evaluation_on_two_workers_gives_the_same_episodes():
     """Sharing the episodes out among processes changes nothing: each is seeded by its index."""
-    env = envs.make("opening")
-    decoder = decoder_factory(env, seed=3, scale=3.0)
-    env.close()
+    decoder = decoders.load(decoders.bundled("ula/Opening-v0"))
     config = EvalConfig(n_placements=1, human=HumanConfig(grid=3, horizon=2))
     one = evaluate("opening", decoder, config, progress=False)
     two = evaluate("opening", decoder, config, progress=False, workers=2)

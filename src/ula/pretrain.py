@@ -91,10 +91,10 @@ class PretrainConfig:
     torch_threads: Positive = 1
     """Torch intra-op threads. Networks this small train fastest on one thread, and far slower when threads
     contend with other processes (docs/results/summary.md, "Benchmarks")."""
-    envelope: bool = False
+    envelope: bool = True
     """Step the task envs inside the safety envelope (``ula.envs.envelope``: teleoperation's speed, acceleration,
-    workspace and position limits), so that the policy explores only where a person's commands can take the arm.
-    Off until every result is made again under it."""
+    workspace and position limits, as every stage does), so that the policy explores only where a person's commands
+    can take the arm. Off only to measure what it costs (``benchmarks/bench_envelope.py``)."""
     seed_dataset: str | None = None
     """Path of a demonstration dataset (HDF5 from ``ula demos``) whose transitions fill SAC's replay buffer
     before training ("Ours + Teleop"), scored by the intrinsic reward in order; None: no seeding."""

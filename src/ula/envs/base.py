@@ -124,7 +124,7 @@ class PandaTaskEnv(gym.Env):
         home_noise: float = 0.05,
         gripper: str = "closed",
         render_mode: str | None = None,
-        envelope: bool = False,
+        envelope: bool = True,
     ) -> None:
         self.model = self.load_model()
         self.data = mujoco.MjData(self.model)
@@ -132,9 +132,11 @@ class PandaTaskEnv(gym.Env):
         self.n_substeps = max(1, round(self.control_dt / self.model.opt.timestep))
         self.qd_limit = robot.velocity_limit(max_joint_speed)
         self.envelope = Envelope(EnvelopeConfig(max_joint_speed=max_joint_speed)) if envelope else None
-        """With ``envelope``, the safety envelope every command this env steps passes (:mod:`ula.envs.envelope`:
-        teleoperation's limits, the workspace box included); otherwise the command guard alone (speed and joint
-        range, :func:`ula.envs.robot.guard_velocities`)."""
+        """The safety envelope every command this env steps passes (:mod:`ula.envs.envelope`: teleoperation's
+        limits, the workspace box included), so that pre-training, rollouts, demonstrations, evaluation and the
+        look-ahead move the arm as a person's commands can. ``envelope=False`` (measuring its cost and what it keeps
+        out, or the table's rigidity) leaves the command guard alone (speed and joint range,
+        :func:`ula.envs.robot.guard_velocities`)."""
         self.home_noise = home_noise
         self.gripper_open = gripper == "open"
         self.render_mode = render_mode

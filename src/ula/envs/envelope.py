@@ -8,10 +8,10 @@ demonstrations, evaluation and the simulated human's look-ahead; the hand and Ja
 
 1. **Non-finite** command, state or Jacobian (NaN, inf): stop (all zeros).
 2. **Velocity**: each joint clipped to ``max_joint_speed`` and never above the arm's speed limit.
-3. **Workspace**: the fingertip centre must stay in an axis-aligned box (robot base frame). The part of its
-   Cartesian velocity that would take it out of the box within one command period is removed (damped least squares on the
-   position Jacobian, :func:`ula.envs.robot.damped_least_squares`); outside the box only motion back inside is
-   allowed. Given the joints' velocities, "the hand" is where it will coast to under them (``servo_lag_s``): the
+3. **Workspace**: the fingertip centre must stay in an axis-aligned box (robot base frame). Its Cartesian
+   velocity toward each wall is held to the wall's distance / ``wall_time_s`` (a damper: the hand slows down as it
+   nears a wall), and outside the box a moving command must take it back in within one period; what exceeds that
+   is removed (damped least squares on the position Jacobian, :func:`ula.envs.robot.damped_least_squares`). Given the joints' velocities, "the hand" is where it will coast to under them (``servo_lag_s``): the
    stopping point stays in the box, not only the hand.
 4. **Acceleration**: the change from the previous command is at most ``qdd_max * accel_scale * dt`` per joint.
 5. **Position**: joints slow down linearly inside ``position_margin`` of a limit and never cross it
@@ -81,6 +81,12 @@ class EnvelopeConfig:
     keeps that stopping point in the box (given the joints' velocities) rather than where the command alone leads:
     bounded by the command alone, the lagging hand coasts past the wall."""
 
+    wall_time_s: PositiveFloat = 0.3
+    """The workspace's velocity damper, s: the hand moves toward a wall at most at its distance / ``wall_time_s``
+    (never faster than reaching it within one period), so it slows down as it nears the wall and a lagging servo
+    does not carry it through. Where something pushed it out (a contact, a joint at its torque limit), a moving
+    command takes it back within one period; a zero command still stops the arm where it is."""
+
     def __post_init__(self) -> None:
         if not np.all(np.less(self.workspace_min, self.workspace_max)):
             raise ConfigError(f"safety workspace box is empty: {self.workspace_min} .. {self.workspace_max}")
@@ -144,7 +150,7 @@ class Envelope:
         if self.config.servo_lag_s > 0 and moving.any():  # where the hand coasts to under the present motion
             ee = ee + _apply(jac, moving) * self.config.servo_lag_s
         out = qd.copy()
-        busy = finite & ~self._untouched(qd, q, prev, dt, ee, jac)
+        busy = finite & qd.any(axis=1) & ~self._untouched(qd, q, prev, dt, ee, jac)
         if busy.any():
             out[busy], acted[busy, 1:] = self._limit(qd[busy], q[busy], prev[busy], dt, ee[busy], jac[busy])
         out[~finite] = 0.0
@@ -161,7 +167,7 @@ class Envelope:
         lo, hi = self._box_velocity(ee, dt)
         v = _apply(jac, qd)
         return (((qd >= np.maximum(-down, prev - room)) & (qd <= np.minimum(up, prev + room))).all(axis=1)
-                & ((v >= lo) & (v <= hi)).all(axis=1) & (self._box_scale(v, ee, dt) >= 1.0))
+                & ((v >= lo) & (v <= hi)).all(axis=1) & (self._box_scale(v, lo, hi) >= 1.0))
 
     def _limit(self, qd: np.ndarray, q: np.ndarray, prev: np.ndarray, dt: float, ee: np.ndarray, jac: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -193,7 +199,7 @@ class Envelope:
         for i in np.flatnonzero(np.any((v < lo) | (v > hi), axis=1)):
             out[i] = self._off_the_walls(out[i], q[i], jac[i], lo[i], hi[i], dt, down[i], up[i])
             acted[i, 1] = True
-        alpha = self._box_scale(_apply(jac, out), ee, dt)
+        alpha = self._box_scale(_apply(jac, out), lo, hi)
         scaled = alpha < 1.0
         out[scaled] *= alpha[scaled, None]
         acted[scaled, 1] = True
@@ -209,9 +215,12 @@ class Envelope:
                 lim * np.clip((q - self.limits.q_min) / m, 0.0, 1.0))
 
     def _box_velocity(self, ee: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds (m/s per axis) of the hand's velocity that keeps it in the box over ``dt``, or from going further
-        out where it is outside (then only motion back in)."""
-        return np.minimum((self.box_lo - ee) / dt, 0.0), np.maximum((self.box_hi - ee) / dt, 0.0)
+        """Bounds (m/s per axis) of the hand's velocity: toward each wall at most its distance / ``wall_time_s``
+        (the damper, never stricter than reaching the wall in one period ``dt``), so that the hand slows down as it
+        nears the wall instead of arriving at speed; outside, back in within one period."""
+        tau = max(self.config.wall_time_s, dt)
+        lo, hi = (self.box_lo - ee) / tau, (self.box_hi - ee) / tau
+        return np.where(lo > 0, lo * tau / dt, lo), np.where(hi < 0, hi * tau / dt, hi)
 
     def _off_the_walls(self, out: np.ndarray, q: np.ndarray, jac: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                        dt: float, down: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -232,12 +241,14 @@ class Envelope:
             out = allowed
         return out
 
-    def _box_scale(self, v: np.ndarray, ee: np.ndarray, dt: float) -> np.ndarray:
-        """Per row, the largest alpha in [0, 1] with ee + alpha v dt inside the box, or not further outside."""
-        rising, falling = v > 0, v < 0
-        up = np.where(rising, np.maximum(self.box_hi - ee, 0.0) / np.where(rising, v * dt, 1.0), np.inf)
-        down = np.where(falling, np.maximum(ee - self.box_lo, 0.0) / np.where(falling, -v * dt, 1.0), np.inf)
-        return np.maximum(0.0, np.minimum(1.0, np.minimum(up, down).min(axis=1)))
+    @staticmethod
+    def _box_scale(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Per row, the largest alpha in [0, 1] with alpha v within the bounds of :meth:`_box_velocity`, or, where a
+        bound asks for motion back in, at least not further out."""
+        lo, hi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(v < lo, lo / v, np.where(v > hi, hi / v, 1.0))
+        return np.maximum(0.0, scale.min(axis=1))
 
     def in_box(self, ee: np.ndarray) -> bool:
         """Whether a fingertip centre (m) is inside the workspace box."""

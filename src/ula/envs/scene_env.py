@@ -39,8 +39,8 @@ _SCENE = """<mujoco model="scene-{name}">
   <worldbody>
     <light pos="0.5 0 2" dir="0 0 -1" directional="true"/>
     <camera name="overview" pos="1.6 -1.1 1.1" xyaxes="0.57 0.82 0 -0.35 0.25 0.9"/>
-    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="ula_table"/>
-    <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 -1" rgba="0.3 0.3 0.3 1"/>
+    <geom name="table" class="surface" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="ula_table"/>
+    <geom name="floor" class="surface" type="plane" size="3 3 0.1" pos="0 0 -1" rgba="0.3 0.3 0.3 1"/>
   </worldbody>
   <include file="{objects}"/>
 </mujoco>

@@ -30,8 +30,8 @@
     <light pos="0.4 0 2" dir="0 0 -1" directional="true"/>
     <camera name="overview" pos="1.6 -1.1 1.1" xyaxes="0.57 0.82 0 -0.35 0.25 0.9"/>
     <!-- Table top z = 0: x from -0.25 to 0.95 m, y from -0.55 (the user's edge) to 0.55 m. -->
-    <geom name="table" type="box" size="0.6 0.55 0.02" pos="0.35 0 -0.02" material="table"/>
-    <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 -1" rgba="0.3 0.3 0.3 1"/>
+    <geom name="table" class="surface" type="box" size="0.6 0.55 0.02" pos="0.35 0 -0.02" material="table"/>
+    <geom name="floor" class="surface" type="plane" size="3 3 0.1" pos="0 0 -1" rgba="0.3 0.3 0.3 1"/>
     <!-- The user's edge of the table (visual only). -->
     <site name="user_edge" type="box" size="0.6 0.005 0.0005" pos="0.35 -0.545 0.0005" material="user"/>
     <!-- Clutter: 5 cm cubes, 0.1 kg. -->

@@ -19,7 +19,7 @@
   <worldbody>
     <light pos="0.5 0 2" dir="0 0 -1" directional="true"/>
     <camera name="overview" pos="1.6 -1.1 1.1" xyaxes="0.57 0.82 0 -0.35 0.25 0.9"/>
-    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
+    <geom name="table" class="surface" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
     <body name="cabinet" pos="0.66 0 0">
       <geom name="cab_bottom" type="box" size="0.16 0.17 0.005" pos="0.16 0 0.005" material="wood"/>
       <geom name="cab_top" type="box" size="0.16 0.17 0.005" pos="0.16 0 0.125" material="wood"/>

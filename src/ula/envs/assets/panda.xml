@@ -11,7 +11,10 @@
   integrates it into a position set-point clamped to the joint range (actrange), which a stiff PD servo tracks,
   as a joint-velocity interface of a real arm does. At every control step ula keeps the set-point where the
   servo's force is within its limit (anti-wind-up) and moves it to the joint when the joint's command turns
-  zero (brake on release): ula.envs.robot.Servo. The gripper is a separate position actuator
+  zero (brake on release): ula.envs.robot.Servo. The wrist's servos (joints 5-7) are softer than the others
+  (kp 500, kv 50): with kv 200 a 0.06 rad/s tracking error already met the wrist's 12 N m limit, and a saturated
+  servo, which the implicit integrator no longer damps, chattered between +12 and -12 N m and let the hand
+  dip below the workspace floor. The gripper is a separate position actuator
   (0 = closed, 0.04 m = open per finger), coupled by an equality constraint.
 -->
 <mujoco model="panda">
@@ -20,10 +23,17 @@
   <default>
     <default class="panda">
       <joint armature="0.1" damping="1" frictionloss="0"/>
-      <geom type="capsule" rgba="0.92 0.92 0.95 1" contype="1" conaffinity="1" condim="3" friction="1 0.005 0.0001"/>
+      <geom type="capsule" rgba="0.92 0.92 0.95 1" contype="1" conaffinity="1" condim="3" friction="1 0.005 0.0001"
+            solref="0.008 1" solimp="0.99 0.999 0.0005"/>
       <default class="finger">
         <geom type="box" rgba="0.2 0.2 0.2 1" friction="1.5 0.005 0.0001" condim="4"/>
       </default>
+    </default>
+    <!-- Rigid contacts for the arm's links and fingers and for the surfaces under them (the table, the floor):
+         the stiffest time constant MuJoCo allows at this time step (2 steps) and an impedance near 1, so that a
+         hand pressed down sinks millimetres into the table rather than centimetres. -->
+    <default class="surface">
+      <geom solref="0.008 1" solimp="0.99 0.999 0.0005"/>
     </default>
   </default>
 
@@ -108,11 +118,11 @@
                  actrange="-2.8973 2.8973" forcerange="-87 87"/>
     <intvelocity name="joint4" joint="joint4" kp="3500" kv="350" ctrlrange="-2.175 2.175"
                  actrange="-3.0718 -0.0698" forcerange="-87 87"/>
-    <intvelocity name="joint5" joint="joint5" kp="2000" kv="200" ctrlrange="-2.61 2.61"
+    <intvelocity name="joint5" joint="joint5" kp="500" kv="50" ctrlrange="-2.61 2.61"
                  actrange="-2.8973 2.8973" forcerange="-12 12"/>
-    <intvelocity name="joint6" joint="joint6" kp="2000" kv="200" ctrlrange="-2.61 2.61"
+    <intvelocity name="joint6" joint="joint6" kp="500" kv="50" ctrlrange="-2.61 2.61"
                  actrange="-0.0175 3.7525" forcerange="-12 12"/>
-    <intvelocity name="joint7" joint="joint7" kp="2000" kv="200" ctrlrange="-2.61 2.61"
+    <intvelocity name="joint7" joint="joint7" kp="500" kv="50" ctrlrange="-2.61 2.61"
                  actrange="-2.8973 2.8973" forcerange="-12 12"/>
     <position name="gripper" joint="finger_joint1" kp="300" kv="20" ctrlrange="0 0.04" forcerange="-70 70"/>
   </actuator>

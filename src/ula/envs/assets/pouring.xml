@@ -21,7 +21,7 @@
   <worldbody>
     <light pos="0.5 0 2" dir="0 0 -1" directional="true"/>
     <camera name="overview" pos="1.6 -1.1 1.1" xyaxes="0.57 0.82 0 -0.35 0.25 0.9"/>
-    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
+    <geom name="table" class="surface" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
     <!-- Bowl: 8 cm outer radius, 5 cm tall, 6 mm walls; origin at the centre of its base. -->
     <body name="bowl" pos="0.55 0 0">
       <geom name="bowl_bottom" type="cylinder" size="0.08 0.003" pos="0 0 0.003" material="bowl"/>

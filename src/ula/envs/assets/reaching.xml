@@ -20,7 +20,7 @@
   <worldbody>
     <light pos="0.5 0 2" dir="0 0 -1" directional="true"/>
     <camera name="overview" pos="1.6 -1.1 1.1" xyaxes="0.57 0.82 0 -0.35 0.25 0.9"/>
-    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
+    <geom name="table" class="surface" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
     <!-- Row frame: origin at the middle cup's base centre, the cups 0.2 m apart along its y axis. -->
     <body name="cups" pos="0.52 0 0">
       <body name="cup1" pos="0 -0.2 0">

@@ -20,7 +20,7 @@
   <worldbody>
     <light pos="0.5 0 2" dir="0 0 -1" directional="true"/>
     <camera name="overview" pos="1.6 -1.1 1.1" xyaxes="0.57 0.82 0 -0.35 0.25 0.9"/>
-    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
+    <geom name="table" class="surface" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" material="table"/>
     <!-- Box: 0.20 m deep, 0.26 m wide, 0.10 m tall, 6 mm walls; origin at the centre of the front face's base. -->
     <body name="box" pos="0.54 0 0">
       <geom name="box_bottom" type="box" size="0.1 0.13 0.003" pos="0.1 0 0.003" material="box"/>
