@@ -11,8 +11,9 @@ demonstrations, evaluation and the simulated human's look-ahead; the hand and Ja
 3. **Workspace**: the fingertip centre must stay in an axis-aligned box (robot base frame). Its Cartesian
    velocity toward each wall is held to the wall's distance / ``wall_time_s`` (a damper: the hand slows down as it
    nears a wall), and outside the box a moving command must take it back in within one period; what exceeds that
-   is removed (damped least squares on the position Jacobian, :func:`ula.envs.robot.damped_least_squares`). Given the joints' velocities, "the hand" is where it will coast to under them (``servo_lag_s``): the
-   stopping point stays in the box, not only the hand.
+   is removed (damped least squares on the position Jacobian, :func:`ula.envs.robot.damped_least_squares`).
+   Given the joints' velocities, "the hand" is where it will coast to under them (``servo_lag_s``): the stopping
+   point stays in the box, not only the hand.
 4. **Acceleration**: the change from the previous command is at most ``qdd_max * accel_scale * dt`` per joint.
 5. **Position**: joints slow down linearly inside ``position_margin`` of a limit and never cross it
    (:func:`ula.envs.robot.guard_velocities` bounds the motion within one period by the room left).
