@@ -50,6 +50,27 @@ def test_a_stamp_of_an_older_ula_without_a_hash_is_not_trusted(tmp_path):
     assert provenance.staleness(path, made_with) == ["its record (from an older ula) holds no hash of it"]
 
 
+def test_an_output_made_under_other_physics_is_made_again(tmp_path, monkeypatch):
+    """A stamp records the scenes' MuJoCo files (servos, contacts, objects): after they change, an output whose
+    settings and bytes still match is made again rather than standing for the new simulation."""
+    config = run_config.load_preset("quick", "opening", 0)
+    pipeline.rollout(config, tmp_path, "random")
+    path = tmp_path / "datasets" / "random.h5"
+    made_with = {"env": "opening", "method": "random", "rollout": run_config.to_dict(config.rollout)}
+    assert provenance.staleness(path, made_with) == []
+    scenes = tmp_path / "scenes"
+    shutil.copytree(provenance.SCENES, scenes)
+    panda = scenes / "panda.xml"
+    panda.write_text(panda.read_text().replace('kp="4500" kv="450"', 'kp="4000" kv="400"', 1))
+    monkeypatch.setattr(provenance, "SCENES", scenes)
+    provenance.simulation.cache_clear()
+    try:
+        assert provenance.staleness(path, made_with) == [
+            "made under another simulation (the scenes' MuJoCo files changed since, or its record predates them)"]
+    finally:
+        provenance.simulation.cache_clear()
+
+
 def test_a_decoder_with_nan_weights_is_not_saved(trained_decoder, tmp_path):
     with torch.no_grad():
         weights = dict(trained_decoder.net.named_parameters())

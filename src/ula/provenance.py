@@ -121,9 +121,23 @@ class CpuShare:
         return {"this_run": round(own, 1), "other_processes": None if others is None else round(others, 1)}
 
 
+SCENES = Path(__file__).parent / "envs" / "assets"
+"""The built-in scenes' MuJoCo files: the arm's servos and contacts and every object (read as files, not imported)."""
+
+
+@functools.cache
+def simulation() -> str:
+    """SHA-256 of the built-in scenes' files (:data:`SCENES`), names and bytes: a stamp made under other physics
+    (other servo gains or contacts) does not stand for this simulation's output."""
+    h = hashlib.sha256()
+    for path in sorted(SCENES.glob("*.xml")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def _record(settings: dict[str, Any], inputs: Sequence[Path]) -> dict[str, Any]:
     return {"settings": json.loads(json.dumps(settings, default=str)),
-            "inputs": {Path(p).name: digest(p) for p in inputs}}
+            "inputs": {Path(p).name: digest(p) for p in inputs}, "simulation": simulation()}
 
 
 def stamp(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = ()) -> None:
@@ -152,6 +166,8 @@ def staleness(path: Path, settings: dict[str, Any], inputs: Sequence[Path] = (),
         return ["its record (from an older ula) holds no hash of it"]
     if saved_output != digest(path):
         return ["its bytes are not the ones its record holds (damaged or changed since)"]
+    if saved.get("simulation") != simulation():
+        return ["made under another simulation (the scenes' MuJoCo files changed since, or its record predates them)"]
     gone = {Path(p) for p in may_be_gone if not Path(p).exists()}
     now = {Path(p).name: saved_inputs.get(Path(p).name, "unrecorded") if Path(p) in gone else digest(p)
            for p in (*inputs, *may_be_gone)}
