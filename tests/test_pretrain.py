@@ -304,6 +304,36 @@ def test_vectorised_envs_share_one_reward_buffer():
     assert fns[0].count == 4  # one object state per env and step, all in the same buffer
 
 
+@pytest.mark.parametrize("env", ["pushing", "household"])
+def test_the_envs_made_safe_in_one_batch_step_as_each_alone(env):
+    """Pre-training's vector env makes its envs' actions safe in one envelope call: the same observations, bit for
+    bit, as SB3's own DummyVecEnv stepping each env through its own envelope (random actions at full speed, which
+    meet every limit, across episode ends)."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    config = PretrainConfig(env=env, n_envs=4, progress=False)
+    batched = make_training_vec_env(config)
+    first = make_training_env(config)
+    plain = DummyVecEnv([lambda e=e: Monitor(e) for e in
+                         [first, *(make_training_env(config, first.reward_fn) for _ in range(3))]])
+    assert type(batched).__name__ == "EnvelopeVecEnv" and type(plain) is DummyVecEnv
+    for vec in (batched, plain):
+        vec.seed(3)
+    obs = [batched.reset(), plain.reset()]
+    np.testing.assert_array_equal(obs[0], obs[1])
+    rng = np.random.default_rng(0)
+    limited = 0
+    for t in range(220):  # past the 200-step episode's end
+        actions = rng.uniform(-1.5, 1.5, (4, 7))
+        out = [batched.step(actions), plain.step(actions)]
+        for a, b in zip(out[0][:3], out[1][:3], strict=True):
+            np.testing.assert_array_equal(a, b)
+        sent = np.array([e.unwrapped.data.ctrl[e.unwrapped.arm_ctrl] for e in batched.envs])
+        limited += int(np.any(np.abs(sent - np.clip(actions, -1.0, 1.0)) > 1e-9))
+    assert limited > 50  # the envelope did act
+
+
 def test_vectorised_run_checkpoints_at_its_steps_and_refuses_another_env_count(tmp_path):
     config = tiny(160, checkpoint_every=80, n_envs=4)
     Pretrainer(config, tmp_path).run()

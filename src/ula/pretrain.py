@@ -18,6 +18,7 @@ updates on the same data as one that was never stopped.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import field
 from pathlib import Path
 from typing import Annotated, Any
@@ -137,18 +138,40 @@ def make_training_env(config: PretrainConfig, reward_fn: IntrinsicReward | None 
 
 
 def make_training_vec_env(config: PretrainConfig):
-    """``config.n_envs`` training envs in one SB3 ``DummyVecEnv``, sharing one intrinsic reward (kNN buffer).
+    """``config.n_envs`` training envs in one SB3 ``DummyVecEnv`` (:class:`EnvelopeVecEnv`), sharing one intrinsic
+    reward (kNN buffer).
 
     The envs are stepped in order, so each object state is scored against every state visited before it,
     the other envs' included, as one env's would be.
     """
     from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv
 
     first = make_training_env(config)
     rest = [make_training_env(config, first.reward_fn) for _ in range(config.n_envs - 1)]
     # Monitor, as SB3 adds it to a single env it is given (episode returns and lengths in TensorBoard).
-    return DummyVecEnv([lambda e=e: Monitor(e) for e in [first, *rest]])
+    return _vec_env_class()([lambda e=e: Monitor(e) for e in [first, *rest]])
+
+
+@functools.cache
+def _vec_env_class():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    class EnvelopeVecEnv(DummyVecEnv):
+        """SB3's ``DummyVecEnv`` that makes the n envs' actions safe in one call of the safety envelope (the envs
+        hold the same arm, so one env's :meth:`ula.envs.PandaTaskEnv.commands` serves every row, and a row is the
+        same in any batch), then steps each env with its own: the commands and trajectories of n separate steps,
+        at the envelope's cost for one."""
+
+        def step_async(self, actions: np.ndarray) -> None:
+            bases = [env.unwrapped for env in self.envs]
+            if bases[0].envelope is not None:
+                q, setpoints, previous, moving = (np.stack(x) for x in zip(*(b.arm_state() for b in bases)))
+                actions = bases[0].commands(actions, q, setpoints, previous, moving)[0]
+                for base in bases:
+                    base.next_action_is_safe()
+            super().step_async(actions)
+
+    return EnvelopeVecEnv
 
 
 class _Progress:

@@ -137,6 +137,7 @@ class PandaTaskEnv(gym.Env):
         look-ahead move the arm as a person's commands can. ``envelope=False`` (measuring its cost and what it keeps
         out, or the table's rigidity) leaves the command guard alone (speed and joint range,
         :func:`ula.envs.robot.guard_velocities`)."""
+        self._made_safe = False
         self.home_noise = home_noise
         self.gripper_open = gripper == "open"
         self.render_mode = render_mode
@@ -245,18 +246,30 @@ class PandaTaskEnv(gym.Env):
         return self.observation(), self.info()
 
     def step(self, action: np.ndarray):
-        self.apply_command(action)
+        self.apply_command(action, safe=self._made_safe)
+        self._made_safe = False
         mujoco.mj_step(self.model, self.data, self.n_substeps)  # one call: no Python round trip per substep
         obs = self.observation()
         return obs, 0.0, False, False, self.info()
 
     # ----- helpers -----
+    def arm_state(self) -> tuple[np.ndarray, ...]:
+        """What :meth:`commands` needs of this env's arm: joint positions, servo set-points, previous command and
+        joint velocities ((7,) each)."""
+        d = self.data
+        return (self.joint_positions(), d.act[self._arm_act].copy(), d.ctrl[self.arm_ctrl].copy(),
+                d.qvel[self._arm_dof].copy())
+
+    def next_action_is_safe(self) -> None:
+        """The action of the next :meth:`step` already passed this env's envelope, made safe with the others of a
+        batch in one call (:class:`ula.pretrain.EnvelopeVecEnv`): the step sends it as teleoperation's commands are
+        sent, through the joint guard alone."""
+        self._made_safe = True
+
     def guard(self, action: np.ndarray) -> np.ndarray:
         """The joint-velocity command (rad/s) that would be sent for ``action`` in the current state
         (:meth:`commands`)."""
-        d = self.data
-        return self.commands([action], self.joint_positions()[None], d.act[self._arm_act][None],
-                             d.ctrl[self.arm_ctrl][None], d.qvel[self._arm_dof][None])[0][0]
+        return self.commands([action], *(x[None] for x in self.arm_state()))[0][0]
 
     def commands(self, actions: Any, q: np.ndarray, setpoints: np.ndarray, previous: np.ndarray,
                  moving: np.ndarray | None = None, safe: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -300,8 +313,7 @@ class PandaTaskEnv(gym.Env):
         """Make a joint-velocity command safe and write it to the actuators (:meth:`commands`, ``safe`` there too);
         returns what was sent (rad/s)."""
         d = self.data
-        qd, setpoint = self.commands([action], self.joint_positions()[None], d.act[self._arm_act][None],
-                                     d.ctrl[self.arm_ctrl][None], d.qvel[self._arm_dof][None], safe)
+        qd, setpoint = self.commands([action], *(x[None] for x in self.arm_state()), safe=safe)
         qd = qd[0]
         d.act[self._arm_act] = setpoint[0]
         d.ctrl[self.arm_ctrl] = qd
