@@ -225,6 +225,7 @@ class PandaTaskEnv(gym.Env):
     # ----- gymnasium API -----
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        self._made_safe = False  # a batch's safe action is for the step it was made for, not a new episode's
         options = dict(options or {})
         self.placement = options.get("placement") or self.sample_placement(self.np_random)
         self.apply_placement(self.placement)
