@@ -187,13 +187,14 @@ def test_the_ablation_worker_dies_with_its_run(tmp_path, sig):
 
 def test_eval_subcommand(quick_run, tmp_path, cli):
     proc = cli("eval", "opening", "--decoder", str(quick_run / "decoders" / "ours.pt"), "--preset", "quick",
-               "--placements", "1", "--placement-seed", "2000000", "--out", str(tmp_path), cwd=tmp_path)
+               "--eval.n-placements", "1", "--eval.placement-seed", "2000000", "--out", str(tmp_path), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads((tmp_path / "eval_ours_2000000.json").read_text())
     assert f"final error {result['mean_final_error'] * 100:.2f} cm +- " in proc.stdout  # the drawer's metres in cm
     assert result["n"] == 6
     assert result["eval"]["placement_seed"] == 2000000 and result["eval"]["n_placements"] == 1
-    assert result["eval"]["human"]["grid"] == 5 and result["preset"] == "quick"  # what was evaluated, and how
+    assert result["eval"]["human"]["grid"] == 5  # what was evaluated, and how: the flags are in the preset's name
+    assert result["preset"] == "quick --eval.n-placements 1 --eval.placement-seed 2000000"
 
 
 def test_selection_keeps_the_candidate_the_human_drives_best(quick_run, tmp_path):

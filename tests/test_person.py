@@ -225,12 +225,12 @@ def test_ula_eval_with_the_person_like_user(tmp_path, capsys):
     from ula.decoders import bundled
 
     shipped = bundled("ula/Opening-v0")
-    assert main(["eval", "opening", "--decoder", str(shipped), "--preset", "quick", "--placements", "1",
+    assert main(["eval", "opening", "--decoder", str(shipped), "--preset", "quick", "--eval.n-placements", "1",
                  "--human", "person", "--out", str(tmp_path)]) == 0
     result = json.loads((tmp_path / f"eval_{shipped.stem}_1000000_person.json").read_text())
     assert result["human"] == "person" and result["n"] == 6 and result["person"]["practice_s"] == 20.0
     assert result["practice"]["inputs"] and result["mean_searches"] == 0.0
-    assert main(["eval", "opening", "--decoder", str(shipped), "--preset", "quick", "--placements", "1",
+    assert main(["eval", "opening", "--decoder", str(shipped), "--preset", "quick", "--eval.n-placements", "1",
                  "--human", "greedy", "--out", str(tmp_path)]) == 0
     greedy = json.loads((tmp_path / f"eval_{shipped.stem}_1000000_greedy.json").read_text())
     assert greedy["eval"]["human"]["detour"] == 0 and greedy["mean_detours"] == 0.0

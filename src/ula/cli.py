@@ -4,7 +4,7 @@
     ula pretrain ENV --out DIR ...                           SAC on the intrinsic reward (resumes)
     ula rollout ENV --out DIR [--policy ours|random] ...     dataset + coverage histogram
     ula train ENV --out DIR [--policy ours|random] ...       autoencoder -> DIR/decoders/<policy>.pt
-    ula eval ENV --decoder FILE [--placement-seed N] ...     simulated human on unseen placements
+    ula eval ENV --decoder FILE [--human H] [--eval.FIELD V] ... simulated human on unseen placements
     ula demos ENV --kind teleop|kinesthetic --out DIR ...   scripted demonstrations -> DIR/datasets/<kind>[_sigma].h5
     ula teleop ENV [--decoder FILE] [--mode end-effector] ... drive the arm, gamepad or keys (docs/teleop.md)
     ula study metrics LOG...                                 user-study metrics of teleop session logs
@@ -27,10 +27,9 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
-from ula.arguments import apply_config_flags, count, finite_float, int_in, is_config_flag, seed, writable_dir
+from ula.arguments import apply_config_flags, count, finite_float, is_config_flag, seed, writable_dir
 from ula.errors import ConfigError, UlaError
 from ula.files import run_lock
-from ula.settings import MAX_PLACEMENTS
 
 if TYPE_CHECKING:
     from ula.config import RunConfig
@@ -92,10 +91,6 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--force", action="store_true", help="redo even if the output exists")
     p = stage("eval", "evaluate a decoder with the simulated human")
     p.add_argument("--decoder", type=Path, required=True, help="decoder file (.pt)")
-    p.add_argument("--placement-seed", type=seed, default=None,
-                   help="seed of the evaluation placements (default: the preset's)")
-    p.add_argument("--placements", type=int_in(1, MAX_PLACEMENTS), default=None,
-                   help="number of placements (default: the preset's)")
     p.add_argument("--workers", type=count, default=None,
                    help="processes the episodes are shared among (default: every core; results do not depend on it)")
     p.add_argument("--human", choices=("preset", "greedy", "two-stroke", "person"), default="preset",
@@ -227,11 +222,7 @@ def _stage(args: argparse.Namespace, config: RunConfig, preset: str, out: Path) 
     elif args.command == "train":
         print(pipeline.train(config, out, args.policy, force=args.force))
     elif args.command == "eval":
-        ecfg = config.eval
-        if args.placement_seed is not None:
-            ecfg = dataclasses.replace(ecfg, placement_seed=args.placement_seed)
-        if args.placements is not None:
-            ecfg = dataclasses.replace(ecfg, n_placements=args.placements)
+        ecfg = config.eval  # the placements: --eval.placement-seed, --eval.n-placements
         human = args.human
         if human in ("greedy", "two-stroke"):
             from ula.experiments.cells import humans
