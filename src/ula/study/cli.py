@@ -20,6 +20,10 @@ from typing import Any
 
 from ula.arguments import count, finite_float, int_in, seed, writable_dir
 from ula.files import run_lock
+from ula.study.design import StudyDesign
+
+DESIGN = StudyDesign()
+"""The study design's defaults, which the flags of ``ula study run`` and ``ula study session`` start from."""
 
 
 def add_parsers(sub: Any) -> None:
@@ -37,9 +41,9 @@ def add_parsers(sub: Any) -> None:
     r = ssub.add_parser("run", help="the simulated study: a seeded population under both conditions, then the report")
     r.add_argument("env", help="task with a study trial (opening, pushing, household)")
     r.add_argument("--out", type=Path, default=Path("runs/study"), help="study folder (resumes)")
-    r.add_argument("--participants", type=count, default=10, help="number of simulated participants")
-    r.add_argument("--trials", type=count, default=2, help="trials per condition")
-    r.add_argument("--trial-s", type=finite_float(0.0, above=True), default=300.0,
+    r.add_argument("--participants", type=count, default=DESIGN.participants, help="number of simulated participants")
+    r.add_argument("--trials", type=count, default=DESIGN.trials, help="trials per condition")
+    r.add_argument("--trial-s", type=finite_float(0.0, above=True), default=DESIGN.trial_s,
                    help="a trial not finished after this long ends as not completed, s")
     r.add_argument("--decoder", type=Path, action="append", default=[],
                    help="decoder of Ours (give two to toggle); default: the one that ships for the task")
@@ -59,10 +63,10 @@ def add_parsers(sub: Any) -> None:
     ses.add_argument("--viewer", choices=("auto", "native", "web", "none"), default="auto",
                    help="auto: native with a display, web (http://localhost:PORT/) without")
     ses.add_argument("--port", type=int_in(0, 65535), default=0, help="web view port (0: first free from 8080)")
-    ses.add_argument("--trials", type=count, default=2, help="trials per condition")
-    ses.add_argument("--practice-s", type=finite_float(0.0, above=True), default=300.0,
+    ses.add_argument("--trials", type=count, default=DESIGN.trials, help="trials per condition")
+    ses.add_argument("--practice-s", type=finite_float(0.0, above=True), default=DESIGN.practice_s,
                    help="practice allowed before each condition, s")
-    ses.add_argument("--trial-s", type=finite_float(0.0, above=True), default=300.0,
+    ses.add_argument("--trial-s", type=finite_float(0.0, above=True), default=DESIGN.trial_s,
                    help="a trial not finished after this long ends as not completed, s")
     ses.add_argument("--seed", type=seed, default=0, help="placement seed of the trials (trial k: SEED + k)")
 
