@@ -128,19 +128,23 @@ def test_end_effector_mode_held_down_keeps_the_hand_above_the_floor(name):
 def test_a_shipped_decoder_held_at_full_deflection_keeps_the_hand_above_the_floor(name):
     """Each of a shipped decoder's full deflections (the ends of its 1-D stick, or the 2-D stick's corners and
     axes) held for 10 s in the env, from three resets: the fingertip centre stays at or above the floor within
-    2 mm."""
-    env = envs.make(name)
-    decoder = decoders.load(decoders.bundled(env.spec.id))
-    corners = [np.array(z, dtype=float) for z in itertools.product((-1.0, 0.0, 1.0), repeat=decoder.latent_dim)
-               if np.abs(z).max() == 1.0]
-    low = np.inf
-    for z in corners:
-        for seed in range(3):
-            obs, _ = env.reset(seed=seed)
-            for _ in range(100):
-                obs, *_ = env.step(decoder(z[None], obs[None])[0])
-                low = min(low, env.unwrapped.ee_position()[2])
-    assert low >= FLOOR - 0.002
+    2 mm; without the envelope the same holds take it more than 1 cm below. (Scooping's lid, closing on the hand,
+    pushes it 11 mm below: docs/results/envelope.)"""
+    lows = {}
+    for envelope in (True, False):
+        env = envs.make(name, envelope=envelope)
+        decoder = decoders.load(decoders.bundled(env.spec.id))
+        corners = [np.array(z, dtype=float) for z in itertools.product((-1.0, 0.0, 1.0), repeat=decoder.latent_dim)
+                   if np.abs(z).max() == 1.0]
+        low = np.inf
+        for z in corners:
+            for seed in range(3):
+                obs, _ = env.reset(seed=seed)
+                for _ in range(100):
+                    obs, *_ = env.step(decoder(z[None], obs[None])[0])
+                    low = min(low, env.unwrapped.ee_position()[2])
+        lows[envelope] = low
+    assert lows[True] >= FLOOR - 0.002 and lows[False] < FLOOR - 0.01
 
 
 def test_an_env_gives_each_state_of_a_batch_what_it_gives_that_state_alone():
