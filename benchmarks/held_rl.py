@@ -56,15 +56,15 @@ class HeldInputEnv(gym.Env):
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float64)
         self.action_space = (base.action_space if decoder is None else
                              gym.spaces.Box(-1.0, 1.0, (decoder.latent_dim,), dtype=np.float32))
-        self.starts = sorted(base.number_options)
+        self.start_key = base.number_options[0] if base.number_options else None  # the variable's reset option
 
     def _obs(self, s: np.ndarray) -> np.ndarray:
         return np.append(s, self.u)
 
     def reset(self, *, seed=None, options=None):
         self.u = float(self.rng.choice(HOLDS))
-        key = self.starts[0] if self.starts else None
-        start = {} if key is None else {key: float(self.rng.uniform(self.variable.low, self.variable.high))}
+        start = ({} if self.start_key is None else
+                 {self.start_key: float(self.rng.uniform(self.variable.low, self.variable.high))})
         s, info = self.env.reset(seed=int(self.rng.integers(2**31)), options=start)
         self.x = float(s[self.index])
         self.s = s

@@ -263,7 +263,7 @@ class PandaTaskEnv(gym.Env):
 
     def next_action_is_safe(self) -> None:
         """The action of the next :meth:`step` already passed this env's envelope, made safe with the others of a
-        batch in one call (:class:`ula.pretrain.EnvelopeVecEnv`): the step sends it as teleoperation's commands are
+        batch in one call (pre-training's vector env, :func:`ula.pretrain.make_training_vec_env`): the step sends it as teleoperation's commands are
         sent, through the joint guard alone."""
         self._made_safe = True
 

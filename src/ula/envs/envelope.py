@@ -220,8 +220,8 @@ class Envelope:
         (the damper, never stricter than reaching the wall in one period ``dt``), so that the hand slows down as it
         nears the wall instead of arriving at speed; outside, back in within one period."""
         tau = max(self.config.wall_time_s, dt)
-        lo, hi = (self.box_lo - ee) / tau, (self.box_hi - ee) / tau
-        return np.where(lo > 0, lo * tau / dt, lo), np.where(hi < 0, hi * tau / dt, hi)
+        to_lo, to_hi = self.box_lo - ee, self.box_hi - ee  # > 0 / < 0: outside, beyond that wall
+        return (np.where(to_lo > 0, to_lo / dt, to_lo / tau), np.where(to_hi < 0, to_hi / dt, to_hi / tau))
 
     def _off_the_walls(self, out: np.ndarray, q: np.ndarray, jac: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                        dt: float, down: np.ndarray, up: np.ndarray) -> np.ndarray:
